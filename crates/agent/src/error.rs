@@ -1,0 +1,51 @@
+//! The one error type of the crate.
+
+use tcl_model::BackendError;
+
+/// Everything that can go wrong in an experiment.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// The simulator failed (bad parameter, solver failure, ...).
+    #[error("backend: {0}")]
+    Backend(#[from] BackendError),
+    /// A configuration value is out of range or inconsistent.
+    #[error("invalid configuration: {0}")]
+    InvalidConfig(String),
+    /// A discretizer could not be built from the data it was given.
+    #[error("discretizer: {0}")]
+    Discretizer(String),
+    /// Reading or writing an output file failed.
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Serialising or parsing an output file failed.
+    #[error("{path}: {message}")]
+    Format { path: String, message: String },
+    /// `resume` found results from a different configuration.
+    #[error("cannot resume in {dir}: {reason}")]
+    ResumeMismatch { dir: String, reason: String },
+    /// The worker pool could not be built.
+    #[error("thread pool: {0}")]
+    ThreadPool(String),
+    /// Drawing a figure failed.
+    #[error("figure {path}: {message}")]
+    Plot { path: String, message: String },
+}
+
+impl AgentError {
+    pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
+        AgentError::Io {
+            path: path.display().to_string(),
+            source,
+        }
+    }
+    pub(crate) fn format(path: &std::path::Path, message: impl std::fmt::Display) -> Self {
+        AgentError::Format {
+            path: path.display().to_string(),
+            message: message.to_string(),
+        }
+    }
+}

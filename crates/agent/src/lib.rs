@@ -1,0 +1,87 @@
+//! Q-learning voltage control of a feeder of thermostatically controlled
+//! loads (TCLs): the science of Lukianykhin & Bogodorova (2020) as a library.
+//!
+//! # Design
+//!
+//! * [`env::TclEnv`] is a Gymnasium-like episode (`reset(seed)`, `step(a)`)
+//!   over any [`tcl_model::Backend`], so the same code drives the native
+//!   model and an exported FMU. It sets the RPL profile through the backend
+//!   parameters, warms up with `k = 0` when the window starts after 0,
+//!   computes the paper's reward `-1000 (APL - RPL)^2` (episode ends with
+//!   -1000 when `APL > RPL + 1`, as in the paper's code) and records the
+//!   trajectory and its MSE (initial sample included; after an early
+//!   termination the MSE is over the samples up to the terminating one).
+//!   By default ([`env::Termination::TrainingOnly`], our choice) only
+//!   learning episodes end on overshoot; evaluation episodes run the whole
+//!   window, since the uncontrolled deterministic feeder overshoots at
+//!   t = 37 s and its MSE would otherwise cover only that part.
+//! * [`qlearn::QLearner`] is tabular Q-learning with the paper's
+//!   hyperparameters (Table 3); [`discretize`] holds the four binning
+//!   strategies of the paper's Table 4 behind one [`discretize::Discretizer`]
+//!   trait and the joint (APL, RPL) state encoder.
+//! * [`experiment`] runs the baseline, the constant-k sweep with the
+//!   competing approach and Q-learning training with repeats on a local rayon
+//!   pool. Every episode's seed is derived from the master seed and the
+//!   episode's indices ([`seed::derive_seed`]) and results are collected in
+//!   index order, so outputs are bit-identical for any thread count.
+//! * Every hyperparameter sits in a serde config struct whose `Default` is
+//!   the paper's setting; `config.toml` in the output directory is the fully
+//!   resolved configuration.
+//!
+//! # Choices that are ours, not the paper's
+//!
+//! * ModelicaGym's QLearner drew random exploratory actions with numpy's
+//!   `randint(0, n_actions - 1)`, whose upper bound is exclusive: the last
+//!   action (here k = 7, the best constant gain in the stochastic case) was
+//!   never explored at random. [`qlearn::QLearner::act`] draws from all
+//!   actions. The target is the textbook `r + gamma max_a' Q(s', a')`, with
+//!   no bootstrap after an overshoot termination (a time-limit truncation
+//!   does bootstrap).
+//! * The competing approach (best constant k) is selected by median MSE on
+//!   one set of episodes and then measured on a fresh set: the minimum over
+//!   noisy medians is biased low. Inside a training run the fresh set is the
+//!   Q-learning test set (the same 50 realisations for every repeat), so the
+//!   RL-vs-constant comparison is paired.
+//! * All constant-k episodes (baseline, sweep, selection) of one master seed
+//!   share their episode seeds, so gains are compared on the same
+//!   realisations.
+//! * Historical data for data-driven binning: "CA HD" = the APL samples of
+//!   the best k's selection episodes; "QL HD" = the APL samples of 32
+//!   Q-learning episodes under the default binning, run per repeat before a
+//!   fresh agent is trained on the derived bins.
+//! * Standard deviations are population (ddof = 0) values.
+//!
+//! # Output directory
+//!
+//! `config.toml`, `episodes.csv` (repeat, phase, episode, mse, steps, seed,
+//! k, terminated), `summary.json`, `qtable_r{n}.csv`, `trajectory_*.csv`
+//! (t, apl, rpl, v, k), figures as SVG and PNG (text in DejaVu Sans embedded
+//! in the binary), and `partial/` with one JSON per finished repeat for
+//! `resume`. Every file is written atomically (temporary sibling + rename).
+
+pub mod discretize;
+pub mod env;
+pub mod error;
+pub mod experiment;
+pub mod output;
+pub mod plot;
+pub mod qlearn;
+pub mod seed;
+pub mod stats;
+
+pub use discretize::{
+    Binning, Discretizer, EdgeBins, EqualWidthBins, FreedmanDiaconisBins, QuantileBins,
+    ReferenceEdgeBins, StateEncoder,
+};
+pub use env::{
+    EnvConfig, InitMode, Observation, RplProfile, Sample, StepResult, TclEnv, Termination,
+};
+pub use error::AgentError;
+pub use experiment::{
+    paper_constant_ks, run_baseline, run_sweep, run_train, BackendFactory, BaselineConfig,
+    CompetingConfig, CompetingSummary, HistorySource, KStats, NoProgress, Progress, RepeatSummary,
+    RunContext, SweepConfig, SweepSummary, TrainConfig, TrainSummary,
+};
+pub use output::EpisodeRecord;
+pub use qlearn::{QLearner, QLearnerConfig};
+pub use stats::Stats;

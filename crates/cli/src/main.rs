@@ -1,0 +1,101 @@
+//! `tclrl`: thin command-line glue over the workspace's libraries.
+
+mod experiments;
+mod feeder;
+mod fmu_cmd;
+mod simulate;
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "tclrl", version, about = "FMI 2.0 co-simulation harness and the TCL Q-learning study")]
+struct Cli {
+    /// More log output (repeat for more).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Export a Modelica model to an FMI 2.0 Co-Simulation FMU.
+    Export(feeder::ExportArgs),
+    /// Inspect or simulate any FMI 2.0 Co-Simulation FMU.
+    #[command(subcommand)]
+    Fmu(fmu_cmd::FmuCommand),
+    /// Simulate the feeder on the native or the FMU backend.
+    Simulate(simulate::SimulateArgs),
+    /// Uncontrolled feeder (k = 0) over M episodes.
+    Baseline(experiments::ExperimentArgs),
+    /// Constant k over a list of values, M episodes each.
+    Sweep(experiments::ExperimentArgs),
+    /// Q-learning: R repeats of E training + T greedy test episodes.
+    Train(experiments::ExperimentArgs),
+    /// The paper end to end: export, every experiment, report.md.
+    Reproduce(experiments::ReproduceArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let level = match cli.verbose {
+        0 => "warn",
+        1 => "info",
+        2 => "debug",
+        _ => "trace",
+    };
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level))
+        .format_timestamp(None)
+        .init();
+    match run(cli.command) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command) -> Result<()> {
+    match command {
+        Command::Export(args) => feeder::export(&args),
+        Command::Fmu(cmd) => fmu_cmd::run(cmd),
+        Command::Simulate(args) => simulate::run(&args),
+        Command::Baseline(args) => experiments::baseline(&args),
+        Command::Sweep(args) => experiments::sweep(&args),
+        Command::Train(args) => experiments::train(&args),
+        Command::Reproduce(args) => experiments::reproduce(&args),
+    }
+}
+
+/// Parse `NAME=VALUE`.
+pub(crate) fn parse_assignment(s: &str) -> Result<(String, String), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("expected NAME=VALUE, got `{s}`"))?;
+    if name.trim().is_empty() {
+        return Err(format!("empty name in `{s}`"));
+    }
+    Ok((name.trim().to_string(), value.trim().to_string()))
+}
+
+/// Write a file atomically: into a temp file beside it, then rename.
+pub(crate) fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("."));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut tmp = tempfile::NamedTempFile::new_in(&dir)
+        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
+    tmp.write_all(bytes)?;
+    tmp.persist(path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

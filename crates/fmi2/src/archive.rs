@@ -1,0 +1,255 @@
+//! Safe unpacking of an FMU (zip) archive into a private directory.
+//!
+//! An FMU comes from elsewhere and is executed, but unpacking it must not be
+//! able to write outside its directory or fill the disk. Every entry name is
+//! checked before anything is written (absolute paths, `..`, symlinks), the
+//! declared sizes are summed before extraction, and the bytes actually
+//! decompressed are counted again during extraction (declared sizes can lie).
+
+use std::fs;
+use std::io::{self, Read, Write};
+use std::path::{Component, Path, PathBuf};
+
+use crate::error::Fmi2Error;
+
+/// Limits applied when opening an FMU.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OpenOptions {
+    /// Largest total unpacked size accepted (default 1 GiB).
+    pub max_unpacked_bytes: u64,
+    /// Largest number of entries accepted (default 100 000).
+    pub max_entries: usize,
+}
+
+impl Default for OpenOptions {
+    fn default() -> Self {
+        OpenOptions {
+            max_unpacked_bytes: 1 << 30,
+            max_entries: 100_000,
+        }
+    }
+}
+
+const S_IFMT: u32 = 0o170_000;
+const S_IFLNK: u32 = 0o120_000;
+
+/// Checks an entry name and turns it into a relative path made only of
+/// normal components.
+fn checked_relative_path(name: &str) -> Result<PathBuf, Fmi2Error> {
+    let entry = || name.to_string();
+    if name.contains('\0') {
+        return Err(Fmi2Error::InvalidEntryName {
+            entry: name.replace('\0', "\\0"),
+            reason: "contains a NUL byte".into(),
+        });
+    }
+    // Zip names use '/', but archives made on Windows sometimes use '\'.
+    let bytes = name.as_bytes();
+    let drive_letter = bytes.len() >= 2 && bytes[0].is_ascii_alphabetic() && bytes[1] == b':';
+    if name.starts_with('/') || name.starts_with('\\') || drive_letter {
+        return Err(Fmi2Error::AbsolutePathEntry { entry: entry() });
+    }
+    let mut out = PathBuf::new();
+    for part in name.split(['/', '\\']) {
+        match part {
+            "" | "." => {}
+            ".." => return Err(Fmi2Error::ParentDirEntry { entry: entry() }),
+            normal => {
+                // Belt and braces: the OS must see exactly one normal component.
+                let mut comps = Path::new(normal).components();
+                match (comps.next(), comps.next()) {
+                    (Some(Component::Normal(_)), None) => out.push(normal),
+                    _ => {
+                        return Err(Fmi2Error::InvalidEntryName {
+                            entry: entry(),
+                            reason: format!("component '{normal}' is not a plain name"),
+                        })
+                    }
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Copies at most `budget` bytes; errors if the reader has more.
+fn copy_limited(
+    reader: &mut impl Read,
+    writer: &mut impl Write,
+    budget: u64,
+) -> io::Result<Option<u64>> {
+    let mut limited = reader.take(budget.saturating_add(1));
+    let copied = io::copy(&mut limited, writer)?;
+    if copied > budget {
+        Ok(None)
+    } else {
+        Ok(Some(copied))
+    }
+}
+
+/// Unpacks `archive` into `dest` (which must exist and be empty).
+pub(crate) fn unpack(archive: &Path, dest: &Path, options: &OpenOptions) -> Result<(), Fmi2Error> {
+    let file = fs::File::open(archive).map_err(|source| Fmi2Error::Io {
+        path: archive.to_path_buf(),
+        source,
+    })?;
+    let mut zip =
+        zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| Fmi2Error::NotAZip {
+            path: archive.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+    if zip.len() > options.max_entries {
+        return Err(Fmi2Error::TooManyEntries {
+            count: zip.len(),
+            limit: options.max_entries,
+        });
+    }
+
+    // Pass 1: check every name, reject links, sum the declared sizes.
+    let mut plan = Vec::with_capacity(zip.len());
+    let mut declared: u64 = 0;
+    for i in 0..zip.len() {
+        let entry = zip.by_index_raw(i).map_err(|e| Fmi2Error::CorruptEntry {
+            entry: format!("#{i}"),
+            reason: e.to_string(),
+        })?;
+        let name = String::from_utf8_lossy(entry.name_raw()).into_owned();
+        let relative = checked_relative_path(&name)?;
+        if entry
+            .unix_mode()
+            .is_some_and(|mode| mode & S_IFMT == S_IFLNK)
+        {
+            return Err(Fmi2Error::SymlinkEntry { entry: name });
+        }
+        declared = declared.saturating_add(entry.size());
+        if declared > options.max_unpacked_bytes {
+            return Err(Fmi2Error::TooLarge {
+                entry: name,
+                size: declared,
+                limit: options.max_unpacked_bytes,
+            });
+        }
+        let is_dir = entry.is_dir();
+        plan.push((name, relative, is_dir));
+    }
+
+    // Pass 2: extract, counting the bytes really produced.
+    let mut written: u64 = 0;
+    for (i, (name, relative, is_dir)) in plan.into_iter().enumerate() {
+        let target = dest.join(&relative);
+        let io_err = |source| Fmi2Error::Io {
+            path: target.clone(),
+            source,
+        };
+        if is_dir || relative.as_os_str().is_empty() {
+            fs::create_dir_all(&target).map_err(io_err)?;
+            continue;
+        }
+        if let Some(parent) = target.parent() {
+            fs::create_dir_all(parent).map_err(io_err)?;
+        }
+        let mut entry = zip.by_index(i).map_err(|e| Fmi2Error::CorruptEntry {
+            entry: name.clone(),
+            reason: e.to_string(),
+        })?;
+        // `create_new`: two entries with one name must not silently overwrite.
+        let out = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&target)
+            .map_err(|e| {
+                if e.kind() == io::ErrorKind::AlreadyExists {
+                    Fmi2Error::InvalidEntryName {
+                        entry: name.clone(),
+                        reason: "duplicate entry name".into(),
+                    }
+                } else {
+                    io_err(e)
+                }
+            })?;
+        let mut out = io::BufWriter::new(out);
+        let budget = options.max_unpacked_bytes - written;
+        match copy_limited(&mut entry, &mut out, budget) {
+            Ok(Some(n)) => written += n,
+            Ok(None) => {
+                return Err(Fmi2Error::TooLarge {
+                    entry: name,
+                    size: written.saturating_add(budget).saturating_add(1),
+                    limit: options.max_unpacked_bytes,
+                })
+            }
+            Err(e) => {
+                return Err(Fmi2Error::CorruptEntry {
+                    entry: name,
+                    reason: e.to_string(),
+                })
+            }
+        }
+        out.flush().map_err(io_err)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plain_relative_names_are_accepted() {
+        assert_eq!(
+            checked_relative_path("binaries/linux64/m.so").unwrap(),
+            PathBuf::from("binaries/linux64/m.so")
+        );
+        assert_eq!(
+            checked_relative_path("./resources//a.txt").unwrap(),
+            PathBuf::from("resources/a.txt")
+        );
+    }
+
+    #[test]
+    fn absolute_and_drive_names_are_rejected() {
+        for name in ["/etc/passwd", "\\evil", "C:/x", "c:\\x"] {
+            assert!(
+                matches!(
+                    checked_relative_path(name),
+                    Err(Fmi2Error::AbsolutePathEntry { .. })
+                ),
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn parent_components_are_rejected_with_either_separator() {
+        for name in ["../x", "a/../../x", "a\\..\\x", "resources/.."] {
+            assert!(
+                matches!(
+                    checked_relative_path(name),
+                    Err(Fmi2Error::ParentDirEntry { .. })
+                ),
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn nul_bytes_are_rejected() {
+        assert!(matches!(
+            checked_relative_path("a\0b"),
+            Err(Fmi2Error::InvalidEntryName { .. })
+        ));
+    }
+
+    #[test]
+    fn copy_limited_stops_one_byte_past_the_budget() {
+        let data = [7u8; 100];
+        let mut sink = Vec::new();
+        assert_eq!(
+            copy_limited(&mut &data[..], &mut sink, 100).unwrap(),
+            Some(100)
+        );
+        let mut sink = Vec::new();
+        assert_eq!(copy_limited(&mut &data[..], &mut sink, 99).unwrap(), None);
+        assert_eq!(sink.len(), 100);
+    }
+}

@@ -1,0 +1,78 @@
+//! Load and step any FMI 2.0 Co-Simulation FMU on Linux x86-64.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), fmi2::Fmi2Error> {
+//! let fmu = fmi2::Fmu::open("feeder.fmu")?;
+//! let mut inst = fmu.instantiate("feeder", false, false)?;
+//! inst.setup_experiment(None, 0.0, Some(10.0))?;
+//! inst.enter_initialization_mode()?;
+//! inst.exit_initialization_mode()?;
+//! let p = inst.value_reference("P_total")?;
+//! let mut value = [0.0];
+//! while inst.time() < 10.0 {
+//!     inst.do_step(inst.time(), 1.0)?;
+//!     inst.get_real(&[p], &mut value)?;
+//! }
+//! # Ok(()) }
+//! ```
+//!
+//! # Design
+//!
+//! * **Opening** ([`Fmu::open`]): the archive is unpacked into a private
+//!   temporary directory ([`archive`] rejects absolute paths, `..`, symlink
+//!   entries and archives larger than [`OpenOptions::max_unpacked_bytes`],
+//!   counting both declared and actually decompressed bytes), then
+//!   `modelDescription.xml` is parsed by a single-pass streaming parser over
+//!   quick-xml events ([`model_description`]) into typed structs with the FMI
+//!   default rules applied, and `binaries/linux64/<modelIdentifier>.so` is
+//!   loaded with every FMI 2.0 function resolved up front, so a missing
+//!   symbol is reported when opening, not mid-simulation.
+//! * **Instances** ([`CoSimulationInstance`]) share the library, the parsed
+//!   description and the unpacked directory through an `Arc`, so they can
+//!   outlive the [`Fmu`] and move to other threads (`Send`, not `Sync`).
+//!   Each tracks the FMI state machine ([`Phase`]) and checks every set call
+//!   against the standard's rules for the variable's causality, variability
+//!   and initial, so forbidden calls become a typed error naming the
+//!   variable instead of undefined behaviour inside the FMU. Value
+//!   references are validated too (FMUs commonly index arrays with them).
+//! * **Logging**: the FMI logger is a C-variadic printf-style callback,
+//!   which stable Rust cannot define; a ten-line C shim (`csrc/`, built by
+//!   `build.rs`) formats the message and passes it to Rust. Messages go to
+//!   the `log` crate (target `fmi2::fmu`), to a ring of the last 64 that is
+//!   attached to the next [`Fmi2Error::CallFailed`], and, while logging is
+//!   on, to the list drained by [`CoSimulationInstance::take_log`].
+//! * **Status codes**: `fmi2Warning` is logged and the call succeeds;
+//!   `fmi2Discard`, `fmi2Error`, `fmi2Fatal` and `fmi2Pending` (asynchronous
+//!   stepping is not supported) become [`Fmi2Error::CallFailed`] with the
+//!   function name, the communication time and the FMU's last messages.
+//! * **Safety**: all `unsafe` code is in one private module (`ffi`), with the
+//!   FMI C types declared there from the standard, and each `unsafe` block
+//!   justified by a `// SAFETY:` comment. FMU states ([`FmuState`]) free
+//!   themselves; one dropped on another thread is queued and freed by its
+//!   instance at the next call, so the FMU is never entered concurrently.
+//! * **Speed**: the step hot path (`do_step`, `get_real`) does a phase check,
+//!   a binary search per value reference, the call and a status match: no
+//!   allocation, no lock (see the `step_overhead` benchmark).
+//! * `canBeInstantiatedOnlyOncePerProcess` is enforced with a live-instance
+//!   count per loaded library.
+
+pub mod archive;
+mod error;
+mod ffi;
+mod fmu;
+mod instance;
+mod logging;
+pub mod model_description;
+
+pub use archive::OpenOptions;
+pub use error::{Fmi2Error, Fmi2Status, Phase};
+#[doc(hidden)]
+pub use ffi::RawDirect;
+pub use ffi::{FmuState, StatusKind};
+pub use fmu::{Fmu, PLATFORM};
+pub use instance::CoSimulationInstance;
+pub use logging::{LogRecord, COLLECT_CAPACITY, RECENT_CAPACITY};
+pub use model_description::{
+    Causality, CoSimulation, DefaultExperiment, Initial, ModelDescription, ModelExchange,
+    ModelStructure, ScalarVariable, Variability, VariableKind, VariableType,
+};

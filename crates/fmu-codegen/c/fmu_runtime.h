@@ -1,0 +1,60 @@
+/* Interface between the fixed runtime (fmu_runtime.c: FMI API, solver,
+ * event handling) and the generated model (model.c: equations). */
+#ifndef TCLRL_FMU_RUNTIME_H
+#define TCLRL_FMU_RUNTIME_H
+
+#include "fmu_fmi2.h"
+
+#if defined(__GNUC__) && !defined(_WIN32)
+#define FMU_INTERNAL __attribute__((visibility("hidden")))
+#else
+#define FMU_INTERNAL
+#endif
+
+/* How a variable may be set through fmi2SetXXX. */
+enum {
+    FMU_SET_NEVER = 0,       /* calculated: algebraics, derivatives, calculated starts */
+    FMU_SET_BEFORE_INIT = 1, /* initial="exact": Instantiated and Initialization Mode */
+    FMU_SET_ALWAYS = 2       /* inputs */
+};
+
+/* The model's variables; every array is owned by the instance. */
+typedef struct {
+    double time;
+    double *r;     /* Real variables, indexed by value reference: states first, then der(states) */
+    int *b;        /* Boolean variables (0/1) */
+    int *i;        /* Integer variables */
+    double *pre_r; /* values at the start of the current event iteration step (pre) */
+    int *pre_b;
+    int *pre_i;
+    int *rel;  /* frozen relation values, one per event indicator */
+    int *cond; /* last value of every when-branch condition (edge detection) */
+} ModelData;
+
+typedef struct {
+    const char *guid;
+    const char *identifier;
+    int n_real, n_bool, n_int;
+    int n_states;
+    int n_rel;
+    int n_cond;
+    int n_disc_real, n_disc_bool, n_disc_int;
+    const unsigned char *real_set, *bool_set, *int_set;
+    const char *const *real_names, *const *bool_names, *const *int_names;
+    const int *disc_real, *disc_bool, *disc_int;
+} ModelInfo;
+
+FMU_INTERNAL extern const ModelInfo fmu_model_info;
+/* Default (literal) start values; everything else is zero on entry. */
+FMU_INTERNAL void fmu_model_defaults(ModelData *m);
+/* Calculated parameters and calculated start values of states/discretes. */
+FMU_INTERNAL void fmu_model_initial(ModelData *m);
+/* Assignments then derivatives, with relations frozen at m->rel. */
+FMU_INTERNAL void fmu_model_eval(ModelData *m);
+/* Event indicators g[k] = lhs - rhs and the relations' current values now[k]. */
+FMU_INTERNAL void fmu_model_relations(const ModelData *m, double *g, int *now);
+/* When-branches: fire (if allowed) on false->true edges, update m->cond.
+ * Returns the number of conditions that changed value. */
+FMU_INTERNAL int fmu_model_whens(ModelData *m, int allow_fire);
+
+#endif

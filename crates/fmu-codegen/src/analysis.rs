@@ -1,0 +1,792 @@
+//! Validation of a [`Model`] and everything the back ends derive from it:
+//! value references, start-value classes, type inference and the list of
+//! relations that become event indicators.
+
+use std::collections::{BTreeSet, HashMap};
+
+use crate::ir::{BinaryOp, CompareOp, Expr, Function, Model, ScalarType, VarId, VarKind, Variable};
+use crate::CodegenError;
+
+/// Scalar value of a constant expression.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Value {
+    Real(f64),
+    Boolean(bool),
+}
+
+impl Value {
+    fn as_f64(self) -> f64 {
+        match self {
+            Value::Real(x) => x,
+            Value::Boolean(b) => f64::from(u8::from(b)),
+        }
+    }
+}
+
+/// How a variable gets its value before the first step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Start {
+    /// Literal start (initial="exact"), settable before initialisation.
+    Exact(Value),
+    /// Computed from parameters at initialisation (initial="calculated").
+    Calculated,
+    /// No start value: computed by the equations (algebraics, derivatives).
+    None,
+}
+
+/// Static type of an expression in the generated C code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Ty {
+    Real,
+    Boolean,
+    Integer,
+}
+
+impl From<ScalarType> for Ty {
+    fn from(t: ScalarType) -> Ty {
+        match t {
+            ScalarType::Real => Ty::Real,
+            ScalarType::Boolean => Ty::Boolean,
+            ScalarType::Integer => Ty::Integer,
+        }
+    }
+}
+
+/// A relation `lhs op rhs` found in a continuous-time expression or a when
+/// condition; its index is the event-indicator index.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Relation {
+    pub op: CompareOp,
+    pub lhs: Expr,
+    pub rhs: Expr,
+}
+
+/// Everything the C and XML generators need, computed once.
+#[derive(Debug)]
+pub(crate) struct Analysis {
+    /// Value reference of each variable within the array of its type.
+    pub vr: Vec<u32>,
+    pub start: Vec<Start>,
+    /// States in value-reference order (VR 0..n).
+    pub states: Vec<VarId>,
+    /// For each state (same order as `states`) the index into
+    /// `Model::derivatives`.
+    pub derivative_of_state: Vec<usize>,
+    pub n_real: usize,
+    pub n_bool: usize,
+    pub n_int: usize,
+    /// Calculated parameters in evaluation order.
+    pub calculated_parameters: Vec<VarId>,
+    pub relations: Vec<Relation>,
+}
+
+impl Analysis {
+    /// Value reference of `der(states[j])`.
+    pub fn der_vr(&self, j: usize) -> u32 {
+        (self.states.len() + j) as u32
+    }
+}
+
+fn invalid(msg: impl Into<String>) -> CodegenError {
+    CodegenError::InvalidModel(msg.into())
+}
+
+fn is_c_identifier(s: &str) -> bool {
+    let mut chars = s.chars();
+    matches!(chars.next(), Some(c) if c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Validate `model` and derive the code-generation data.
+pub(crate) fn analyse(model: &Model) -> Result<Analysis, CodegenError> {
+    if !is_c_identifier(&model.identifier) {
+        return Err(invalid(format!(
+            "model identifier {:?} is not a C identifier",
+            model.identifier
+        )));
+    }
+    let vars = &model.variables;
+    let mut names = HashMap::new();
+    for (i, v) in vars.iter().enumerate() {
+        if v.name.is_empty() || v.name.chars().any(|c| c.is_control()) {
+            return Err(invalid(format!(
+                "variable #{i} has an empty or invalid name"
+            )));
+        }
+        if let Some(j) = names.insert(v.name.as_str(), i) {
+            return Err(invalid(format!(
+                "variable name {} is used twice (#{j} and #{i})",
+                v.name
+            )));
+        }
+        if v.name.starts_with("der(") {
+            return Err(invalid(format!(
+                "variable name {} clashes with the generated derivative names",
+                v.name
+            )));
+        }
+        if v.is_output && matches!(v.kind, VarKind::Parameter | VarKind::Input) {
+            return Err(invalid(format!(
+                "{} is a {:?} and cannot also be an output",
+                v.name, v.kind
+            )));
+        }
+        if v.kind == VarKind::State && v.ty != ScalarType::Real {
+            return Err(invalid(format!("state {} must be Real", v.name)));
+        }
+    }
+    let check = Checker { model };
+
+    // Value references: states, then derivatives, then the other Reals.
+    let mut vr = vec![0u32; vars.len()];
+    let states: Vec<VarId> = (0..vars.len())
+        .filter(|&i| vars[i].kind == VarKind::State)
+        .map(VarId)
+        .collect();
+    let n_states = states.len();
+    let mut next_real = 2 * n_states;
+    let (mut next_bool, mut next_int) = (0usize, 0usize);
+    for (i, v) in vars.iter().enumerate() {
+        vr[i] = match (v.kind, v.ty) {
+            (VarKind::State, _) => states.iter().position(|s| s.0 == i).unwrap_or(0) as u32,
+            (_, ScalarType::Real) => {
+                next_real += 1;
+                (next_real - 1) as u32
+            }
+            (_, ScalarType::Boolean) => {
+                next_bool += 1;
+                (next_bool - 1) as u32
+            }
+            (_, ScalarType::Integer) => {
+                next_int += 1;
+                (next_int - 1) as u32
+            }
+        };
+    }
+
+    // Derivatives: exactly one per state.
+    let mut derivative_of_state = vec![usize::MAX; n_states];
+    for (d, der) in model.derivatives.iter().enumerate() {
+        let v = check.var(der.state, "a derivative")?;
+        if v.kind != VarKind::State {
+            return Err(invalid(format!(
+                "der({}) is given but {} is a {:?}, not a state",
+                v.name, v.name, v.kind
+            )));
+        }
+        let j = vr[der.state.0] as usize;
+        if derivative_of_state[j] != usize::MAX {
+            return Err(invalid(format!("der({}) is defined twice", v.name)));
+        }
+        derivative_of_state[j] = d;
+        check.expect_numeric(&der.value, &format!("der({})", v.name))?;
+    }
+    for (j, s) in states.iter().enumerate() {
+        if derivative_of_state[j] == usize::MAX {
+            return Err(invalid(format!(
+                "state {} has no derivative equation",
+                vars[s.0].name
+            )));
+        }
+    }
+
+    // Assignments: each algebraic exactly once, in evaluation order.
+    let mut assigned_at = vec![usize::MAX; vars.len()];
+    for (a, asg) in model.assignments.iter().enumerate() {
+        let v = check.var(asg.target, "an assignment")?;
+        match v.kind {
+            VarKind::Algebraic => {}
+            VarKind::Discrete => {
+                return Err(invalid(format!(
+                    "discrete variable {} is assigned outside a when equation",
+                    v.name
+                )))
+            }
+            k => {
+                return Err(invalid(format!(
+                    "{} is a {k:?} and cannot be the target of an assignment",
+                    v.name
+                )))
+            }
+        }
+        if assigned_at[asg.target.0] != usize::MAX {
+            return Err(invalid(format!("{} is assigned twice", v.name)));
+        }
+        assigned_at[asg.target.0] = a;
+        check.expect_assignable(v, &asg.value, &v.name)?;
+    }
+    for (a, asg) in model.assignments.iter().enumerate() {
+        let mut read = BTreeSet::new();
+        collect_vars(&asg.value, &mut read);
+        for r in read {
+            if vars[r.0].kind == VarKind::Algebraic && assigned_at[r.0] >= a {
+                return Err(invalid(format!(
+                    "assignment of {} reads {} before it is assigned (assignments must be sorted)",
+                    vars[asg.target.0].name, vars[r.0].name
+                )));
+            }
+        }
+    }
+    for (i, v) in vars.iter().enumerate() {
+        if v.kind == VarKind::Algebraic && assigned_at[i] == usize::MAX {
+            return Err(invalid(format!(
+                "algebraic variable {} has no equation",
+                v.name
+            )));
+        }
+    }
+
+    // When equations.
+    for w in &model.whens {
+        if w.branches.is_empty() {
+            return Err(invalid("a when equation has no branches"));
+        }
+        for br in &w.branches {
+            check.expect(&br.condition, Ty::Boolean, "a when condition")?;
+            for asg in &br.assignments {
+                let v = check.var(asg.target, "a when branch")?;
+                if v.kind != VarKind::Discrete {
+                    return Err(invalid(format!(
+                        "{} is assigned in a when equation but is a {:?}, not a discrete variable",
+                        v.name, v.kind
+                    )));
+                }
+                check.expect_assignable(v, &asg.value, &v.name)?;
+            }
+        }
+    }
+
+    // Start values.
+    let mut start = vec![Start::None; vars.len()];
+    for (i, v) in vars.iter().enumerate() {
+        start[i] = match v.kind {
+            VarKind::Algebraic => Start::None,
+            VarKind::Input => {
+                let val = match &v.start {
+                    None => default_value(v.ty),
+                    Some(e) => {
+                        check.expect_assignable(v, e, &format!("start of {}", v.name))?;
+                        const_value(e).ok_or_else(|| {
+                            invalid(format!(
+                                "the start value of input {} must be a constant",
+                                v.name
+                            ))
+                        })?
+                    }
+                };
+                Start::Exact(val)
+            }
+            VarKind::Parameter | VarKind::State | VarKind::Discrete => match &v.start {
+                None if v.kind == VarKind::Parameter => {
+                    return Err(invalid(format!("parameter {} has no value", v.name)))
+                }
+                None => Start::Exact(default_value(v.ty)),
+                Some(e) => {
+                    let what = format!("start of {}", v.name);
+                    check.expect_assignable(v, e, &what)?;
+                    check.only_parameters(e, &what)?;
+                    match const_value(e) {
+                        Some(val) => Start::Exact(val),
+                        None => Start::Calculated,
+                    }
+                }
+            },
+        };
+        if let Start::Exact(Value::Real(x)) = start[i] {
+            if !x.is_finite() {
+                return Err(invalid(format!("start value of {} is not finite", v.name)));
+            }
+        }
+    }
+
+    // Calculated parameters in dependency order (depth-first, cycles rejected).
+    let mut calculated_parameters = Vec::new();
+    let mut mark = vec![0u8; vars.len()];
+    for i in 0..vars.len() {
+        if vars[i].kind == VarKind::Parameter && start[i] == Start::Calculated {
+            order_parameter(model, &start, i, &mut mark, &mut calculated_parameters)?;
+        }
+    }
+
+    // Relations (event indicators), deduplicated.
+    let mut relations = Vec::new();
+    for asg in &model.assignments {
+        collect_relations(&asg.value, &mut relations);
+    }
+    for der in &model.derivatives {
+        collect_relations(&der.value, &mut relations);
+    }
+    for w in &model.whens {
+        for br in &w.branches {
+            collect_relations(&br.condition, &mut relations);
+        }
+    }
+
+    Ok(Analysis {
+        vr,
+        start,
+        states,
+        derivative_of_state,
+        n_real: next_real,
+        n_bool: next_bool,
+        n_int: next_int,
+        calculated_parameters,
+        relations,
+    })
+}
+
+fn default_value(ty: ScalarType) -> Value {
+    match ty {
+        ScalarType::Boolean => Value::Boolean(false),
+        _ => Value::Real(0.0),
+    }
+}
+
+fn order_parameter(
+    model: &Model,
+    start: &[Start],
+    i: usize,
+    mark: &mut [u8],
+    out: &mut Vec<VarId>,
+) -> Result<(), CodegenError> {
+    match mark[i] {
+        2 => return Ok(()),
+        1 => {
+            return Err(invalid(format!(
+                "the value of parameter {} depends on itself",
+                model.variables[i].name
+            )))
+        }
+        _ => {}
+    }
+    mark[i] = 1;
+    let mut deps = BTreeSet::new();
+    if let Some(e) = &model.variables[i].start {
+        collect_vars(e, &mut deps);
+    }
+    for d in deps {
+        if start[d.0] == Start::Calculated {
+            order_parameter(model, start, d.0, mark, out)?;
+        }
+    }
+    mark[i] = 2;
+    out.push(VarId(i));
+    Ok(())
+}
+
+pub(crate) fn collect_vars(e: &Expr, out: &mut BTreeSet<VarId>) {
+    match e {
+        Expr::Var(v) | Expr::Pre(v) => {
+            out.insert(*v);
+        }
+        Expr::Real(_) | Expr::Boolean(_) | Expr::Time => {}
+        Expr::Neg(a) | Expr::Not(a) => collect_vars(a, out),
+        Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
+            collect_vars(a, out);
+            collect_vars(b, out);
+        }
+        Expr::Call(_, args) => args.iter().for_each(|a| collect_vars(a, out)),
+        Expr::If(c, a, b) => {
+            collect_vars(c, out);
+            collect_vars(a, out);
+            collect_vars(b, out);
+        }
+    }
+}
+
+/// Relations in evaluation order (inner relations first), deduplicated.
+fn collect_relations(e: &Expr, out: &mut Vec<Relation>) {
+    match e {
+        Expr::Real(_) | Expr::Boolean(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) => {}
+        Expr::Neg(a) | Expr::Not(a) => collect_relations(a, out),
+        Expr::Binary(_, a, b) => {
+            collect_relations(a, out);
+            collect_relations(b, out);
+        }
+        Expr::Compare(op, a, b) => {
+            collect_relations(a, out);
+            collect_relations(b, out);
+            let r = Relation {
+                op: *op,
+                lhs: (**a).clone(),
+                rhs: (**b).clone(),
+            };
+            if !out.contains(&r) {
+                out.push(r);
+            }
+        }
+        Expr::Call(f, args) => {
+            args.iter().for_each(|a| collect_relations(a, out));
+            if let Some(r) = kink_relation(*f, args) {
+                if !out.contains(&r) {
+                    out.push(r);
+                }
+            }
+        }
+        Expr::If(c, a, b) => {
+            collect_relations(c, out);
+            collect_relations(a, out);
+            collect_relations(b, out);
+        }
+    }
+}
+
+/// The relation that selects the branch of `min`, `max` or `abs` in
+/// continuous-time code: `min(a, b) = if a < b then a else b`,
+/// `max(a, b) = if a > b then a else b`, `abs(x) = if x < 0 then -x else x`.
+/// Their kinks become events so the integrator never steps across a
+/// discontinuous derivative (which its error estimate does not see well).
+pub(crate) fn kink_relation(f: Function, args: &[Expr]) -> Option<Relation> {
+    let (op, lhs, rhs) = match (f, args) {
+        (Function::Min, [a, b]) => (CompareOp::Lt, a.clone(), b.clone()),
+        (Function::Max, [a, b]) => (CompareOp::Gt, a.clone(), b.clone()),
+        (Function::Abs, [x]) => (CompareOp::Lt, x.clone(), Expr::Real(0.0)),
+        _ => return None,
+    };
+    Some(Relation { op, lhs, rhs })
+}
+
+/// Value of an expression without variables, if it is one.
+pub(crate) fn const_value(e: &Expr) -> Option<Value> {
+    use Value::{Boolean as B, Real as R};
+    Some(match e {
+        Expr::Real(x) => R(*x),
+        Expr::Boolean(b) => B(*b),
+        Expr::Var(_) | Expr::Pre(_) | Expr::Time => return None,
+        Expr::Neg(a) => R(-const_value(a)?.as_f64()),
+        Expr::Not(a) => match const_value(a)? {
+            B(b) => B(!b),
+            R(_) => return None,
+        },
+        Expr::Binary(op, a, b) => {
+            let (x, y) = (const_value(a)?, const_value(b)?);
+            match op {
+                BinaryOp::And => B(matches!((x, y), (B(true), B(true)))),
+                BinaryOp::Or => B(matches!(x, B(true)) || matches!(y, B(true))),
+                _ => {
+                    let (x, y) = (x.as_f64(), y.as_f64());
+                    R(match op {
+                        BinaryOp::Add => x + y,
+                        BinaryOp::Sub => x - y,
+                        BinaryOp::Mul => x * y,
+                        BinaryOp::Div => x / y,
+                        BinaryOp::Pow => x.powf(y),
+                        BinaryOp::And | BinaryOp::Or => unreachable!("handled above"),
+                    })
+                }
+            }
+        }
+        Expr::Compare(op, a, b) => {
+            let (x, y) = (const_value(a)?.as_f64(), const_value(b)?.as_f64());
+            B(match op {
+                CompareOp::Lt => x < y,
+                CompareOp::Le => x <= y,
+                CompareOp::Gt => x > y,
+                CompareOp::Ge => x >= y,
+                CompareOp::Eq => x == y,
+                CompareOp::Ne => x != y,
+            })
+        }
+        Expr::Call(f, args) => {
+            let xs: Option<Vec<f64>> = args
+                .iter()
+                .map(|a| const_value(a).map(Value::as_f64))
+                .collect();
+            let xs = xs?;
+            let arg = |k: usize| xs.get(k).copied();
+            R(match f {
+                Function::Min => arg(0)?.min(arg(1)?),
+                Function::Max => arg(0)?.max(arg(1)?),
+                Function::Abs => arg(0)?.abs(),
+                Function::Sqrt => arg(0)?.sqrt(),
+                Function::Exp => arg(0)?.exp(),
+                Function::Log => arg(0)?.ln(),
+                Function::Sin => arg(0)?.sin(),
+                Function::Cos => arg(0)?.cos(),
+            })
+        }
+        Expr::If(c, a, b) => match const_value(c)? {
+            B(true) => const_value(a)?,
+            B(false) => const_value(b)?,
+            R(_) => return None,
+        },
+    })
+}
+
+/// Arity of each built-in function.
+pub(crate) fn arity(f: Function) -> usize {
+    match f {
+        Function::Min | Function::Max => 2,
+        _ => 1,
+    }
+}
+
+/// Type checking against the model's variables.
+pub(crate) struct Checker<'a> {
+    pub model: &'a Model,
+}
+
+impl Checker<'_> {
+    pub fn var(&self, id: VarId, ctx: &str) -> Result<&Variable, CodegenError> {
+        self.model.variables.get(id.0).ok_or_else(|| {
+            invalid(format!(
+                "{ctx} refers to variable #{} but the model has only {} variables",
+                id.0,
+                self.model.variables.len()
+            ))
+        })
+    }
+
+    /// Static type of `e`.
+    pub fn infer(&self, e: &Expr, ctx: &str) -> Result<Ty, CodegenError> {
+        let numeric = |t: Ty, what: &str| -> Result<(), CodegenError> {
+            if t == Ty::Boolean {
+                Err(invalid(format!(
+                    "in {ctx}: {what} needs a number, got a Boolean"
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        Ok(match e {
+            Expr::Real(_) | Expr::Time => Ty::Real,
+            Expr::Boolean(_) => Ty::Boolean,
+            Expr::Var(v) | Expr::Pre(v) => self.var(*v, ctx)?.ty.into(),
+            Expr::Neg(a) => {
+                let t = self.infer(a, ctx)?;
+                numeric(t, "unary minus")?;
+                t
+            }
+            Expr::Not(a) => {
+                self.expect(a, Ty::Boolean, ctx)?;
+                Ty::Boolean
+            }
+            Expr::Binary(op, a, b) => match op {
+                BinaryOp::And | BinaryOp::Or => {
+                    self.expect(a, Ty::Boolean, ctx)?;
+                    self.expect(b, Ty::Boolean, ctx)?;
+                    Ty::Boolean
+                }
+                _ => {
+                    numeric(self.infer(a, ctx)?, "arithmetic")?;
+                    numeric(self.infer(b, ctx)?, "arithmetic")?;
+                    Ty::Real
+                }
+            },
+            Expr::Compare(op, a, b) => {
+                let (ta, tb) = (self.infer(a, ctx)?, self.infer(b, ctx)?);
+                let both_bool = ta == Ty::Boolean && tb == Ty::Boolean;
+                let both_num = ta != Ty::Boolean && tb != Ty::Boolean;
+                if !(both_num || both_bool && matches!(op, CompareOp::Eq | CompareOp::Ne)) {
+                    return Err(invalid(format!(
+                        "in {ctx}: cannot compare {ta:?} with {tb:?} using {op:?}"
+                    )));
+                }
+                Ty::Boolean
+            }
+            Expr::Call(f, args) => {
+                if args.len() != arity(*f) {
+                    return Err(invalid(format!(
+                        "in {ctx}: {f:?} takes {} argument(s), got {}",
+                        arity(*f),
+                        args.len()
+                    )));
+                }
+                for a in args {
+                    numeric(self.infer(a, ctx)?, "a function argument")?;
+                }
+                Ty::Real
+            }
+            Expr::If(c, a, b) => {
+                self.expect(c, Ty::Boolean, ctx)?;
+                let (ta, tb) = (self.infer(a, ctx)?, self.infer(b, ctx)?);
+                match (ta == Ty::Boolean, tb == Ty::Boolean) {
+                    (true, true) => Ty::Boolean,
+                    (false, false) if ta == Ty::Integer && tb == Ty::Integer => Ty::Integer,
+                    (false, false) => Ty::Real,
+                    _ => {
+                        return Err(invalid(format!(
+                            "in {ctx}: if-expression branches have types {ta:?} and {tb:?}"
+                        )))
+                    }
+                }
+            }
+        })
+    }
+
+    pub fn expect(&self, e: &Expr, want: Ty, ctx: &str) -> Result<(), CodegenError> {
+        let got = self.infer(e, ctx)?;
+        let ok = match want {
+            Ty::Boolean => got == Ty::Boolean,
+            _ => got != Ty::Boolean,
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(invalid(format!("{ctx} must be {want:?}, got {got:?}")))
+        }
+    }
+
+    fn expect_numeric(&self, e: &Expr, ctx: &str) -> Result<(), CodegenError> {
+        self.expect(e, Ty::Real, ctx)
+    }
+
+    fn expect_assignable(
+        &self,
+        target: &Variable,
+        e: &Expr,
+        ctx: &str,
+    ) -> Result<(), CodegenError> {
+        self.expect(e, target.ty.into(), ctx)
+    }
+
+    fn only_parameters(&self, e: &Expr, ctx: &str) -> Result<(), CodegenError> {
+        if contains_time_or_pre(e) {
+            return Err(invalid(format!("{ctx} may not use time or pre()")));
+        }
+        let mut read = BTreeSet::new();
+        collect_vars(e, &mut read);
+        for r in read {
+            let v = self.var(r, ctx)?;
+            if v.kind != VarKind::Parameter {
+                return Err(invalid(format!(
+                    "{ctx} reads {}, which is not a parameter",
+                    v.name
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn contains_time_or_pre(e: &Expr) -> bool {
+    match e {
+        Expr::Time | Expr::Pre(_) => true,
+        Expr::Real(_) | Expr::Boolean(_) | Expr::Var(_) => false,
+        Expr::Neg(a) | Expr::Not(a) => contains_time_or_pre(a),
+        Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
+            contains_time_or_pre(a) || contains_time_or_pre(b)
+        }
+        Expr::Call(_, args) => args.iter().any(contains_time_or_pre),
+        Expr::If(c, a, b) => {
+            contains_time_or_pre(c) || contains_time_or_pre(a) || contains_time_or_pre(b)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ir::{Experiment, Variable};
+
+    fn model(vars: Vec<(&str, VarKind, Option<Expr>)>) -> Model {
+        Model {
+            identifier: "M".into(),
+            class_name: "M".into(),
+            description: String::new(),
+            variables: vars
+                .into_iter()
+                .map(|(name, kind, start)| Variable {
+                    name: name.into(),
+                    kind,
+                    ty: ScalarType::Real,
+                    start,
+                    unit: None,
+                    description: String::new(),
+                    is_output: false,
+                })
+                .collect(),
+            assignments: Vec::new(),
+            derivatives: Vec::new(),
+            whens: Vec::new(),
+            experiment: Experiment {
+                start_time: 0.0,
+                stop_time: 1.0,
+                tolerance: None,
+                step_size: None,
+            },
+            guid_seed: String::new(),
+        }
+    }
+
+    fn b(e: Expr) -> Box<Expr> {
+        Box::new(e)
+    }
+
+    #[test]
+    fn constant_expressions_fold_and_variables_do_not() {
+        let e = Expr::Binary(BinaryOp::Mul, b(Expr::Real(2.0)), b(Expr::Real(3.5)));
+        assert_eq!(const_value(&e), Some(Value::Real(7.0)));
+        let c = Expr::If(
+            b(Expr::Compare(
+                CompareOp::Lt,
+                b(Expr::Real(1.0)),
+                b(Expr::Real(2.0)),
+            )),
+            b(Expr::Boolean(true)),
+            b(Expr::Boolean(false)),
+        );
+        assert_eq!(const_value(&c), Some(Value::Boolean(true)));
+        assert_eq!(const_value(&Expr::Var(VarId(0))), None);
+    }
+
+    #[test]
+    fn calculated_parameters_are_ordered_by_dependency() {
+        let m = model(vec![
+            ("c", VarKind::Parameter, Some(Expr::Var(VarId(1)))),
+            ("b", VarKind::Parameter, Some(Expr::Var(VarId(2)))),
+            ("a", VarKind::Parameter, Some(Expr::Real(1.0))),
+        ]);
+        let an = analyse(&m).unwrap();
+        assert_eq!(an.calculated_parameters, vec![VarId(1), VarId(0)]);
+        assert_eq!(an.start[2], Start::Exact(Value::Real(1.0)));
+    }
+
+    #[test]
+    fn cyclic_parameters_are_rejected() {
+        let m = model(vec![
+            ("a", VarKind::Parameter, Some(Expr::Var(VarId(1)))),
+            ("b", VarKind::Parameter, Some(Expr::Var(VarId(0)))),
+        ]);
+        let err = analyse(&m).unwrap_err();
+        assert!(err.to_string().contains("depends on itself"), "{err}");
+    }
+
+    #[test]
+    fn repeated_relations_and_min_max_kinks_become_single_indicators() {
+        let mut m = model(vec![
+            ("x", VarKind::State, Some(Expr::Real(0.0))),
+            ("y", VarKind::Algebraic, None),
+        ]);
+        let rel = Expr::Compare(CompareOp::Lt, b(Expr::Var(VarId(0))), b(Expr::Real(1.0)));
+        m.assignments.push(crate::ir::Assignment {
+            target: VarId(1),
+            value: Expr::If(b(rel.clone()), b(Expr::Real(1.0)), b(Expr::Real(2.0))),
+        });
+        m.derivatives.push(crate::ir::Derivative {
+            state: VarId(0),
+            value: Expr::Binary(
+                BinaryOp::Add,
+                b(Expr::If(b(rel), b(Expr::Var(VarId(1))), b(Expr::Real(0.0)))),
+                b(Expr::Call(
+                    Function::Min,
+                    vec![Expr::Var(VarId(0)), Expr::Real(1.0)],
+                )),
+            ),
+        });
+        let an = analyse(&m).unwrap();
+        // x < 1 appears twice and is also min(x, 1)'s kink: one indicator.
+        assert_eq!(an.relations.len(), 1);
+    }
+
+    #[test]
+    fn boolean_arithmetic_is_a_type_error() {
+        let mut m = model(vec![("x", VarKind::State, Some(Expr::Real(0.0)))]);
+        m.derivatives.push(crate::ir::Derivative {
+            state: VarId(0),
+            value: Expr::Binary(BinaryOp::Add, b(Expr::Boolean(true)), b(Expr::Real(1.0))),
+        });
+        let err = analyse(&m).unwrap_err();
+        assert!(err.to_string().contains("needs a number"), "{err}");
+    }
+}

@@ -1,0 +1,262 @@
+//! Code generation of FMI 2.0 Co-Simulation FMUs from a causalised model.
+//!
+//! [`build_fmu`] turns an [`ir::Model`] into a `.fmu`: generated C for the
+//! equations (`sources/model.c`), a fixed runtime with the FMI API and the
+//! solver (`sources/fmu_runtime.c`, `fmu_runtime.h`, `fmu_fmi2.h`, our own
+//! FMI declarations), `modelDescription.xml` and a linux64 shared library
+//! compiled with the system C compiler. The sources are listed in
+//! `<SourceFiles>`, so the FMU is also a source FMU (fmpy can rebuild it).
+//!
+//! # Solver
+//!
+//! Explicit Runge-Kutta Dormand-Prince 5(4) (the coefficients of Dormand &
+//! Prince 1980, as in Hairer's `DOPRI5`) with local extrapolation, PI step
+//! size control (β = 0.04, safety 0.9, step ratio in [0.2, 10]) and the
+//! 4th-order continuous extension for dense output. The error norm is the
+//! RMS of `err_i / (atol + rtol * max(|x_i|, |x_i,new|))`. Default tolerances
+//! are `rtol = 1e-10`, `atol = 1e-12`; when the importer passes
+//! `toleranceDefined` to `fmi2SetupExperiment` the FMU uses `rtol = tol`,
+//! `atol = tol * 1e-2`. The method is explicit: its stability interval on the
+//! negative real axis is about 3.3 / h, so a mode with rate λ limits the step
+//! to about 3.3 / λ (0.026 s for the feeder's fastest mode, 125 1/s); the
+//! error control finds that limit by itself. A communication step never
+//! steps across its end point: the last step is shortened so every
+//! `fmi2DoStep(t, h)` ends exactly at `t + h`.
+//!
+//! Measured accuracy (tests and the report of this crate): `der(x) = -0.7 x`
+//! is within 2.4e-13 of `exp(-7)` at t = 10; on the 20-TCL feeder (200 s,
+//! 1 s steps, k in {0.5, 2, 7, 10}) the default tolerance stays within
+//! 1.1e-9 in `v` and 2.7e-9 in `P_total` of a run at `rtol = 1e-13`, and
+//! for k = 0 all 445 switching times in 600 s are within 3e-11 s of their
+//! closed form.
+//!
+//! # Events
+//!
+//! Every relation (`Compare`) in an assignment, a derivative or a `when`
+//! condition becomes an event indicator `g = lhs - rhs`. So do the kinks of
+//! `min(a, b)`, `max(a, b)` and `abs(x)` in continuous-time code (indicator
+//! `a - b`, resp. `x`; the branch is frozen between events like a relation):
+//! the result is the same continuous function, but the integrator never
+//! steps across a kink, which its error estimate does not see reliably (on
+//! the feeder's clamped `v_set` this made the difference between errors of
+//! 1e-5 and 1e-9 in `v`). `numberOfEventIndicators` counts both kinds. Relations are
+//! frozen between events (Modelica semantics): continuous-time code reads the
+//! stored value. After every accepted step the relations are evaluated at the
+//! step end; if one differs from its frozen value, the earliest change is
+//! located on the dense output by the Illinois method (with a bisection at
+//! least every fourth iterate) to a bracket of max(1e-13, 8 ε |t|) seconds,
+//! the right end of the bracket (where the relation has changed) becomes the
+//! event time, the step is redone from its start up to that time (so the
+//! state at the event has full step accuracy, not dense-output accuracy),
+//! and event iteration runs there: relations are re-evaluated,
+//! when-branches fire on false → true edges of their conditions (only the
+//! first such branch of a `when`/`elsewhen` chain), and this repeats until
+//! nothing changes (at most 100 iterations, else `fmi2Error`). `pre(v)` is the
+//! value at the start of the current iteration step, which for a branch that
+//! fires once is the value before the event. The integrator then restarts.
+//! Because detection compares the relation's *current* value with its frozen
+//! one (not the sign of `g`), a relation that has just switched with `g ≈ 0`
+//! does not chatter: it only produces a new event when it really changes
+//! back. Time relations (`time < t1`) are handled the same way and are
+//! located to the same precision. When-branches never fire at
+//! initialisation. With debug logging on for `logEvents`, every discrete
+//! variable that changed at an event is logged as
+//! `event at t=%.17g: <name> = <value>` (`true`/`false` for Booleans).
+//!
+//! # Determinism
+//!
+//! The same model and options give a byte-identical `.fmu`: the GUID is a
+//! SHA-256 of the front end's `guid_seed` and all generated text; there is no
+//! generation date; the compiler runs with fixed flags on relative file names
+//! in a scratch directory; zip entries are sorted by name with a fixed
+//! timestamp (1980-01-01) and permissions. The output file is written to a
+//! temporary file in the target directory and renamed into place.
+
+pub mod ir;
+
+mod analysis;
+mod cgen;
+mod package;
+mod xml;
+
+use std::path::Path;
+
+use sha2::{Digest, Sha256};
+
+pub use package::build_fmu;
+
+/// Errors of code generation and packaging.
+#[derive(Debug, thiserror::Error)]
+pub enum CodegenError {
+    #[error("invalid model: {0}")]
+    InvalidModel(String),
+    #[error("C compiler `{compiler}` not found or not runnable: {source}")]
+    CompilerNotFound {
+        compiler: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("compiling the generated C code with `{compiler}` failed:\n{stderr}")]
+    CompileFailed { compiler: String, stderr: String },
+    #[error("I/O error on {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("writing the FMU archive failed: {0}")]
+    Zip(#[from] zip::result::ZipError),
+}
+
+impl CodegenError {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        CodegenError::Io {
+            path: path.display().to_string(),
+            source,
+        }
+    }
+}
+
+/// How to compile and package the FMU.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BuildOptions {
+    /// C compiler command; `None` means `$CC`, or `cc` if that is unset.
+    pub cc: Option<String>,
+    /// Optimisation flag passed to the compiler.
+    pub opt_level: String,
+    /// `generationTool` attribute of the model description.
+    pub generation_tool: String,
+    /// Use 1980-01-01 00:00 as the time stamp of every zip entry (needed for
+    /// byte-identical FMUs); otherwise the current UTC time.
+    pub fixed_timestamp: bool,
+}
+
+impl Default for BuildOptions {
+    fn default() -> Self {
+        BuildOptions {
+            cc: None,
+            opt_level: "-O2".to_string(),
+            generation_tool: format!("tclrl fmu-codegen {}", env!("CARGO_PKG_VERSION")),
+            fixed_timestamp: true,
+        }
+    }
+}
+
+/// What [`build_fmu`] produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BuildReport {
+    pub guid: String,
+    pub model_identifier: String,
+    pub n_states: usize,
+    pub n_event_indicators: usize,
+    /// Number of `ScalarVariable`s, including the `der(x)` variables.
+    pub n_variables: usize,
+    /// Wall time of the C compiler run.
+    pub compile_seconds: f64,
+}
+
+/// One file under `sources/`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SourceFile {
+    pub name: String,
+    pub contents: String,
+}
+
+/// The generated text of an FMU, before compilation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeneratedSources {
+    pub guid: String,
+    pub model_identifier: String,
+    /// Files for `sources/`, sorted by name; those in `<SourceFiles>` are
+    /// `fmu_runtime.c` and `model.c`.
+    pub files: Vec<SourceFile>,
+    pub model_description: String,
+    pub n_states: usize,
+    pub n_event_indicators: usize,
+    pub n_variables: usize,
+}
+
+const FMI2_H: &str = include_str!("../c/fmu_fmi2.h");
+const RUNTIME_H: &str = include_str!("../c/fmu_runtime.h");
+const RUNTIME_C: &str = include_str!("../c/fmu_runtime.c");
+
+/// Generate the C sources and the model description of `model`, with the
+/// default generation tool name.
+pub fn generate_sources(model: &ir::Model) -> Result<GeneratedSources, CodegenError> {
+    generate_with_tool(model, &BuildOptions::default().generation_tool)
+}
+
+pub(crate) fn generate_with_tool(
+    model: &ir::Model,
+    generation_tool: &str,
+) -> Result<GeneratedSources, CodegenError> {
+    let an = analysis::analyse(model)?;
+    let model_c = cgen::model_c(model, &an);
+    let md = xml::model_description(model, &an, generation_tool);
+
+    let mut hasher = Sha256::new();
+    for part in [
+        model.guid_seed.as_str(),
+        model_c.as_str(),
+        md.as_str(),
+        FMI2_H,
+        RUNTIME_H,
+        RUNTIME_C,
+    ] {
+        hasher.update((part.len() as u64).to_le_bytes());
+        hasher.update(part.as_bytes());
+    }
+    let guid = format_guid(&hasher.finalize());
+
+    let files = vec![
+        SourceFile {
+            name: "fmu_fmi2.h".into(),
+            contents: FMI2_H.into(),
+        },
+        SourceFile {
+            name: "fmu_runtime.c".into(),
+            contents: RUNTIME_C.into(),
+        },
+        SourceFile {
+            name: "fmu_runtime.h".into(),
+            contents: RUNTIME_H.into(),
+        },
+        SourceFile {
+            name: "model.c".into(),
+            contents: model_c.replace(cgen::GUID_PLACEHOLDER, &guid),
+        },
+    ];
+    Ok(GeneratedSources {
+        model_identifier: model.identifier.clone(),
+        files,
+        model_description: md.replace(cgen::GUID_PLACEHOLDER, &guid),
+        n_states: an.states.len(),
+        n_event_indicators: an.relations.len(),
+        n_variables: model.variables.len() + an.states.len(),
+        guid,
+    })
+}
+
+/// `{8-4-4-4-12}` hex from the first 16 bytes of a digest.
+fn format_guid(d: &[u8]) -> String {
+    let h: String = d[..16].iter().map(|b| format!("{b:02x}")).collect();
+    format!(
+        "{{{}-{}-{}-{}-{}}}",
+        &h[0..8],
+        &h[8..12],
+        &h[12..16],
+        &h[16..20],
+        &h[20..32]
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn guid_has_the_braced_8_4_4_4_12_form() {
+        let g = format_guid(&[0xab; 32]);
+        assert_eq!(g, "{abababab-abab-abab-abab-abababababab}");
+    }
+}

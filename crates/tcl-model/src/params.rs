@@ -1,0 +1,499 @@
+//! Parameters of the feeder, named as in the FMU (MODEL.md sections 1-2), so a
+//! parameter set can be applied to either backend by name.
+#![allow(non_snake_case)] // field names are the FMU's variable names
+
+use crate::backend::BackendError;
+
+/// The capacitances `C` of the 20-TCL feeder, exactly as listed in MODEL.md
+/// (and in `modelica/TCLGrid.mo`).
+pub const C_FEEDER_20: [f64; 20] = [
+    2.0, 2.2286, 2.4571, 2.6857, 2.9143, 3.1429, 3.3714, 3.6, 3.8286, 4.0571, 4.2857, 4.5143,
+    4.7429, 4.9714, 5.2, 5.4286, 5.6571, 5.8857, 6.1143, 6.3429,
+];
+
+/// Lowest and highest capacitance of the default spread (the ends of
+/// [`C_FEEDER_20`]); for other feeder sizes `C` is spread linearly between them.
+pub const C_SPREAD: (f64, f64) = (2.0, 6.3429);
+
+/// Names of the per-TCL parameters, as in `tclN.<name>`.
+pub const TCL_PARAMETER_NAMES: [&str; 10] = [
+    "R",
+    "C",
+    "g0",
+    "theta_a",
+    "theta_min",
+    "theta_max",
+    "u",
+    "range",
+    "theta_start",
+    "on_start",
+];
+
+/// Names of the feeder-level parameters.
+pub const FEEDER_PARAMETER_NAMES: [&str; 6] = [
+    "P_ref_height",
+    "P_ref_step",
+    "t_ref_step",
+    "v_min",
+    "v_max",
+    "T_v",
+];
+
+/// Parameters of one TCL (MODEL.md section 1); the FMU names them `tclN.<field>`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TclParams {
+    /// Thermal resistance, degC/kW.
+    pub R: f64,
+    /// Thermal capacitance (lower end of the range `[C, C + range]`).
+    pub C: f64,
+    /// Conductance: power in p.u. at v = 1 p.u. when on.
+    pub g0: f64,
+    /// Ambient temperature, degC.
+    pub theta_a: f64,
+    /// Lower edge of the dead band, degC.
+    pub theta_min: f64,
+    /// Upper edge of the dead band, degC.
+    pub theta_max: f64,
+    /// Stochastic component in [0, 1] (0: deterministic case).
+    pub u: f64,
+    /// Width of the capacitance range.
+    pub range: f64,
+    /// Initial temperature, degC.
+    pub theta_start: f64,
+    /// Initial switch state.
+    pub on_start: bool,
+}
+
+impl Default for TclParams {
+    /// The paper's defaults; `C`, `theta_start` and `on_start` are those of TCL 1.
+    fn default() -> Self {
+        Self {
+            R: 200.0,
+            C: 2.0,
+            g0: 0.14,
+            theta_a: 32.0,
+            theta_min: 19.75,
+            theta_max: 20.25,
+            u: 0.0,
+            range: 4.5,
+            theta_start: 20.0,
+            on_start: true,
+        }
+    }
+}
+
+impl TclParams {
+    /// Thermal time constant `R (C + u range)` in s: the denominator of the
+    /// temperature equation.
+    pub fn tau(&self) -> f64 {
+        self.R * (self.C + self.u * self.range)
+    }
+
+    fn get(&self, name: &str) -> Option<f64> {
+        Some(match name {
+            "R" => self.R,
+            "C" => self.C,
+            "g0" => self.g0,
+            "theta_a" => self.theta_a,
+            "theta_min" => self.theta_min,
+            "theta_max" => self.theta_max,
+            "u" => self.u,
+            "range" => self.range,
+            "theta_start" => self.theta_start,
+            "on_start" => f64::from(u8::from(self.on_start)),
+            _ => return None,
+        })
+    }
+
+    fn slot(&mut self, name: &str) -> Option<&mut f64> {
+        Some(match name {
+            "R" => &mut self.R,
+            "C" => &mut self.C,
+            "g0" => &mut self.g0,
+            "theta_a" => &mut self.theta_a,
+            "theta_min" => &mut self.theta_min,
+            "theta_max" => &mut self.theta_max,
+            "u" => &mut self.u,
+            "range" => &mut self.range,
+            "theta_start" => &mut self.theta_start,
+            _ => return None,
+        })
+    }
+
+    /// Set one field by its FMU name (without the `tclN.` prefix). A Boolean
+    /// (`on_start`) is true for any nonzero value, as for the FMU backend.
+    fn set(&mut self, name: &str, value: f64) -> bool {
+        if name == "on_start" {
+            self.on_start = value != 0.0;
+            return true;
+        }
+        match self.slot(name) {
+            Some(slot) => {
+                *slot = value;
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+/// Every parameter of the feeder (MODEL.md section 2), with per-TCL values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeederParams {
+    /// One entry per TCL; `tcls[i]` is the FMU's `tcl{i+1}`.
+    pub tcls: Vec<TclParams>,
+    /// Reference power after `t_ref_step`, p.u.
+    pub P_ref_height: f64,
+    /// Extra reference power before `t_ref_step`, p.u.
+    pub P_ref_step: f64,
+    /// Time of the reference step, s.
+    pub t_ref_step: f64,
+    /// Lower voltage limit of the controller, p.u.
+    pub v_min: f64,
+    /// Upper voltage limit of the controller, p.u.
+    pub v_max: f64,
+    /// Time constant of the voltage regulation, s.
+    pub T_v: f64,
+}
+
+impl Default for FeederParams {
+    /// The 20-TCL feeder of MODEL.md with a constant RPL of 1.2.
+    fn default() -> Self {
+        Self::new(20)
+    }
+}
+
+impl FeederParams {
+    /// A feeder of `n` TCLs with the MODEL.md defaults and a constant RPL of 1.2.
+    ///
+    /// For `n = 20` this is exactly the MODEL.md feeder. For other `n` (our
+    /// choice): `C` is spread linearly over [`C_SPREAD`] (`n = 1`: `C = 2.0`);
+    /// the first `ceil(n / 2)` TCLs start on, the others off; within each of
+    /// these two groups of size `m`, the j-th TCL (j = 0..m-1) starts at
+    /// `theta_min + (j + 0.5) / m * (theta_max - theta_min)`, which for
+    /// `n = 20` is MODEL.md's rule with groups of ten.
+    pub fn new(n: usize) -> Self {
+        let base = TclParams::default();
+        let n_on = n.div_ceil(2);
+        let tcls = (0..n)
+            .map(|i| {
+                let c = if n == 20 {
+                    C_FEEDER_20[i]
+                } else if n == 1 {
+                    C_SPREAD.0
+                } else {
+                    C_SPREAD.0 + (C_SPREAD.1 - C_SPREAD.0) * i as f64 / (n - 1) as f64
+                };
+                let (j, m) = if i < n_on {
+                    (i, n_on)
+                } else {
+                    (i - n_on, n - n_on)
+                };
+                let theta_start = base.theta_min
+                    + (j as f64 + 0.5) / m as f64 * (base.theta_max - base.theta_min);
+                TclParams {
+                    C: c,
+                    theta_start,
+                    on_start: i < n_on,
+                    ..base
+                }
+            })
+            .collect();
+        Self {
+            tcls,
+            P_ref_height: 1.2,
+            P_ref_step: 0.0,
+            t_ref_step: 100.0,
+            v_min: 0.9,
+            v_max: 1.1,
+            T_v: 0.5,
+        }
+    }
+
+    /// Number of TCLs.
+    pub fn n_tcl(&self) -> usize {
+        self.tcls.len()
+    }
+
+    /// Constant reference power `height`.
+    pub fn constant_rpl(mut self, height: f64) -> Self {
+        self.P_ref_height = height;
+        self.P_ref_step = 0.0;
+        self
+    }
+
+    /// Step-down reference: `high` before `t_step`, `low` from `t_step` on
+    /// (MODEL.md: 1.4 -> 1.1 at the middle of the episode).
+    pub fn step_down(mut self, high: f64, low: f64, t_step: f64) -> Self {
+        self.P_ref_height = low;
+        self.P_ref_step = high - low;
+        self.t_ref_step = t_step;
+        self
+    }
+
+    /// Every settable name: the feeder parameters, then `tclN.<name>` for
+    /// every TCL.
+    pub fn names(&self) -> Vec<String> {
+        let mut names: Vec<String> = FEEDER_PARAMETER_NAMES
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        for i in 1..=self.n_tcl() {
+            names.extend(TCL_PARAMETER_NAMES.iter().map(|p| format!("tcl{i}.{p}")));
+        }
+        names
+    }
+
+    /// Value of a parameter by FMU name (`on_start` as 0/1); a bare TCL name
+    /// gives TCL 1's value.
+    pub fn get(&self, name: &str) -> Result<f64, BackendError> {
+        let feeder = match name {
+            "P_ref_height" => Some(self.P_ref_height),
+            "P_ref_step" => Some(self.P_ref_step),
+            "t_ref_step" => Some(self.t_ref_step),
+            "v_min" => Some(self.v_min),
+            "v_max" => Some(self.v_max),
+            "T_v" => Some(self.T_v),
+            _ => None,
+        };
+        if let Some(x) = feeder {
+            return Ok(x);
+        }
+        match self.resolve_tcl(name) {
+            Some((Some(i), p)) => self.tcls[i].get(p).ok_or_else(|| self.unknown(name)),
+            Some((None, p)) => self
+                .tcls
+                .first()
+                .and_then(|t| t.get(p))
+                .ok_or_else(|| self.unknown(name)),
+            None => Err(self.unknown(name)),
+        }
+    }
+
+    /// Set a parameter by FMU name: `P_ref_height`, ..., `tclN.R`, ...; a
+    /// bare TCL name (`u`, `C`, ...) sets it on every TCL. The value must be
+    /// finite; physical consistency is checked by [`FeederParams::validate`].
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), BackendError> {
+        if !value.is_finite() {
+            return Err(BackendError::InvalidValue {
+                name: name.to_string(),
+                value,
+                reason: "not a finite number".to_string(),
+            });
+        }
+        let feeder = match name {
+            "P_ref_height" => Some(&mut self.P_ref_height),
+            "P_ref_step" => Some(&mut self.P_ref_step),
+            "t_ref_step" => Some(&mut self.t_ref_step),
+            "v_min" => Some(&mut self.v_min),
+            "v_max" => Some(&mut self.v_max),
+            "T_v" => Some(&mut self.T_v),
+            _ => None,
+        };
+        if let Some(slot) = feeder {
+            *slot = value;
+            return Ok(());
+        }
+        match self.resolve_tcl(name) {
+            Some((Some(i), p)) if self.tcls[i].set(p, value) => Ok(()),
+            Some((None, p)) if TCL_PARAMETER_NAMES.contains(&p) => {
+                for t in &mut self.tcls {
+                    t.set(p, value);
+                }
+                Ok(())
+            }
+            _ => Err(self.unknown(name)),
+        }
+    }
+
+    /// Split `tclN.p` into (Some(N-1), p) if N is in range, a bare name into
+    /// (None, name); anything else is None.
+    fn resolve_tcl<'a>(&self, name: &'a str) -> Option<(Option<usize>, &'a str)> {
+        match name.split_once('.') {
+            None => Some((None, name)),
+            Some((inst, p)) => {
+                let idx: usize = inst.strip_prefix("tcl")?.parse().ok()?;
+                if (1..=self.n_tcl()).contains(&idx) && !inst[3..].starts_with('0') {
+                    Some((Some(idx - 1), p))
+                } else {
+                    None
+                }
+            }
+        }
+    }
+
+    fn unknown(&self, name: &str) -> BackendError {
+        let mut near: Vec<(usize, String)> = self
+            .names()
+            .into_iter()
+            .chain(TCL_PARAMETER_NAMES.iter().map(|s| s.to_string()))
+            .map(|k| (strsim::levenshtein(&k, name), k))
+            .collect();
+        near.sort();
+        let hint = if name == "k_in" {
+            " (k_in is the controller input: set it with set_k)".to_string()
+        } else {
+            let list: Vec<String> = near.iter().take(3).map(|(_, k)| format!("`{k}`")).collect();
+            format!(" (did you mean {}?)", list.join(", "))
+        };
+        BackendError::UnknownParameter {
+            name: name.to_string(),
+            hint,
+        }
+    }
+
+    /// Check what the simulator needs: `T_v > 0`, `0 < v_min <= v_max`,
+    /// finite feeder parameters, and for every TCL `R > 0`, `g0 >= 0`,
+    /// `theta_min < theta_max`, a positive time constant `R (C + u range)`,
+    /// all finite.
+    pub fn validate(&self) -> Result<(), BackendError> {
+        let bad = |name: String, value: f64, reason: &str| BackendError::InvalidValue {
+            name,
+            value,
+            reason: reason.to_string(),
+        };
+        for name in FEEDER_PARAMETER_NAMES {
+            let x = self.get(name)?;
+            if !x.is_finite() {
+                return Err(bad(name.to_string(), x, "not a finite number"));
+            }
+        }
+        if self.T_v <= 0.0 {
+            return Err(bad("T_v".into(), self.T_v, "must be > 0"));
+        }
+        if self.v_min <= 0.0 {
+            return Err(bad("v_min".into(), self.v_min, "must be > 0"));
+        }
+        if self.v_max < self.v_min {
+            return Err(bad("v_max".into(), self.v_max, "must be >= v_min"));
+        }
+        for (i, t) in self.tcls.iter().enumerate() {
+            let name = |p: &str| format!("tcl{}.{p}", i + 1);
+            for p in TCL_PARAMETER_NAMES {
+                let x = t.get(p).unwrap_or(0.0);
+                if !x.is_finite() {
+                    return Err(bad(name(p), x, "not a finite number"));
+                }
+            }
+            if t.R <= 0.0 {
+                return Err(bad(name("R"), t.R, "must be > 0"));
+            }
+            if t.g0 < 0.0 {
+                return Err(bad(name("g0"), t.g0, "must be >= 0"));
+            }
+            if t.theta_max <= t.theta_min {
+                return Err(bad(name("theta_max"), t.theta_max, "must be > theta_min"));
+            }
+            if !(t.tau() > 0.0 && t.tau().is_finite()) {
+                return Err(bad(
+                    name("C"),
+                    t.C,
+                    "the time constant R * (C + u * range) must be positive",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_feeder_matches_model_md() {
+        let p = FeederParams::default();
+        assert_eq!(p.n_tcl(), 20);
+        for (i, t) in p.tcls.iter().enumerate() {
+            assert_eq!(t.C, C_FEEDER_20[i]);
+            assert_eq!(t.on_start, i < 10);
+            let j = (i % 10) as f64;
+            let expect = 19.75 + (j + 0.5) / 10.0 * 0.5;
+            assert!((t.theta_start - expect).abs() < 1e-14);
+            assert_eq!(
+                (t.R, t.g0, t.theta_a, t.u, t.range),
+                (200.0, 0.14, 32.0, 0.0, 4.5)
+            );
+        }
+        assert_eq!(p.tcls[6].theta_start, 19.75 + 6.5 / 10.0 * 0.5);
+        assert_eq!((p.P_ref_height, p.P_ref_step), (1.2, 0.0));
+        assert_eq!((p.v_min, p.v_max, p.T_v), (0.9, 1.1, 0.5));
+        p.validate().unwrap();
+    }
+
+    #[test]
+    fn listed_capacitances_are_the_linear_spread_rounded() {
+        // The MODEL.md list is linspace(2.0, 6.342857.., 20) to 4 decimals.
+        for (i, &c) in C_FEEDER_20.iter().enumerate() {
+            let lin = 2.0 + i as f64 * 1.6 / 7.0;
+            assert!((c - lin).abs() < 0.6e-4, "C{} = {c} vs {lin}", i + 1);
+        }
+        let p = FeederParams::new(5);
+        assert_eq!(p.tcls[0].C, 2.0);
+        assert_eq!(p.tcls[4].C, 6.3429);
+        assert_eq!(p.tcls.iter().filter(|t| t.on_start).count(), 3);
+        assert_eq!(FeederParams::new(1).tcls[0].theta_start, 20.0);
+    }
+
+    #[test]
+    fn set_by_fmu_name_and_broadcast() {
+        let mut p = FeederParams::default();
+        p.set("tcl7.R", 150.0).unwrap();
+        assert_eq!(p.tcls[6].R, 150.0);
+        assert_eq!(p.tcls[5].R, 200.0);
+        assert_eq!(p.get("tcl7.R").unwrap(), 150.0);
+        p.set("u", 0.3).unwrap();
+        assert!(p.tcls.iter().all(|t| t.u == 0.3));
+        p.set("tcl20.on_start", 1.0).unwrap();
+        assert!(p.tcls[19].on_start);
+        p.set("v_max", 1.05).unwrap();
+        assert_eq!(p.v_max, 1.05);
+    }
+
+    #[test]
+    fn unknown_names_get_a_nearest_name_hint() {
+        let mut p = FeederParams::default();
+        let e = p.set("tcl7.thetamin", 1.0).unwrap_err().to_string();
+        assert!(e.contains("`tcl7.theta_min`"), "{e}");
+        let e = p.set("tcl21.u", 1.0).unwrap_err().to_string();
+        assert!(e.contains("unknown parameter `tcl21.u`"), "{e}");
+        let e = p.set("Tv", 1.0).unwrap_err().to_string();
+        assert!(e.contains("`T_v`"), "{e}");
+        assert!(p.set("tcl07.u", 1.0).is_err());
+        assert!(p
+            .set("k_in", 1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("set_k"));
+        assert!(matches!(
+            p.set("u", f64::NAN),
+            Err(BackendError::InvalidValue { .. })
+        ));
+    }
+
+    #[test]
+    fn validate_rejects_unphysical_values() {
+        let p = FeederParams {
+            v_min: 1.2,
+            ..FeederParams::default()
+        };
+        assert!(p.validate().is_err());
+        let mut p = FeederParams::default();
+        p.tcls[3].theta_max = 19.0;
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("tcl4.theta_max"), "{e}");
+        let p = FeederParams {
+            T_v: 0.0,
+            ..FeederParams::default()
+        };
+        assert!(p.validate().is_err());
+    }
+
+    #[test]
+    fn step_down_helper() {
+        let p = FeederParams::default().step_down(1.4, 1.1, 100.0);
+        assert_eq!(p.P_ref_height, 1.1);
+        assert!((p.P_ref_step - 0.3).abs() < 1e-15);
+        assert_eq!(p.t_ref_step, 100.0);
+    }
+}

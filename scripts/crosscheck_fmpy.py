@@ -1,0 +1,194 @@
+#!/usr/bin/env python3
+"""Cross-check tclrl against fmpy on the same FMU binaries.
+
+Run by scripts/test.sh inside the project venv (fmpy from scripts/requirements.txt):
+
+1. `tclrl fmu simulate` and fmpy's `simulate_fmu` give the same outputs (to
+   1e-9 relative) on an FMU from another "tool" (the importer's hand-written C
+   fixture) and on the exported feeder FMU.
+2. For a seeded schedule of k_in values changing every second, the feeder FMU
+   gives the same trajectory under fmpy (input signal) and under
+   `tclrl fmu simulate --input-file` (to 1e-9).
+3. `fmpy.validation.validate_fmu` finds no problem in the exported FMU.
+4. The FMU compiled from its own `sources/` by fmpy's source-code support
+   gives the same trajectory as the shipped binary.
+
+Exits non-zero with a message naming the failed check.
+"""
+
+import argparse
+import csv
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from fmpy import read_model_description, simulate_fmu
+from fmpy.validation import validate_fmu
+
+ROOT = Path(__file__).resolve().parent.parent
+FIXTURES = ROOT / "crates" / "fmi2" / "tests" / "fixtures"
+RTOL = 1e-9
+CHECKS = []
+
+
+def check(name, ok, detail=""):
+    CHECKS.append((name, ok))
+    print(f"[{'ok' if ok else 'FAIL'}] {name}{': ' + detail if detail else ''}", flush=True)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, data = rows[0], np.array([[float(x) for x in r] for r in rows[1:]])
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def max_rel_diff(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape:
+        return float("inf")
+    return float(np.max(np.abs(a - b) / np.maximum(1.0, np.maximum(np.abs(a), np.abs(b)))))
+
+
+def tclrl_simulate(tclrl, fmu, stop, step, out, extra=()):
+    cmd = [tclrl, "fmu", "simulate", str(fmu), "--stop", str(stop), "--step", str(step), "--out", str(out), *extra]
+    subprocess.run(cmd, check=True)
+    return read_csv(out)
+
+
+def compare(name, fmpy_result, ours, outputs):
+    worst = 0.0
+    if len(fmpy_result["time"]) != len(ours["time"]):
+        check(name, False, f"{len(fmpy_result['time'])} fmpy rows vs {len(ours['time'])} tclrl rows")
+        return
+    worst = max_rel_diff(fmpy_result["time"], ours["time"])
+    for o in outputs:
+        worst = max(worst, max_rel_diff(fmpy_result[o], ours[o]))
+    check(name, worst <= RTOL, f"max relative difference {worst:.3e} over {len(ours['time'])} rows, outputs {', '.join(outputs)}")
+
+
+def build_fixture_fmu(work):
+    """Package the importer's first-order C fixture as an FMU, as its tests do."""
+    source = FIXTURES / "first_order.c"
+    description = FIXTURES / "first_order.xml"
+    if not source.exists() or not description.exists():
+        check("fixture FMU present", False, f"missing {source} or {description}")
+        return None
+    md_text = description.read_text()
+    identifier = read_identifier(md_text)
+    so = work / f"{identifier}.so"
+    cc = os.environ.get("CC", "cc")
+    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(source), "-lm"], check=True)
+    fmu = work / "first_order.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", md_text)
+        z.write(so, f"binaries/linux64/{identifier}.so")
+    return fmu
+
+
+def read_identifier(md_text):
+    import re
+
+    m = re.search(r'<CoSimulation[^>]*modelIdentifier="([^"]+)"', md_text)
+    if not m:
+        raise SystemExit("fixture modelDescription.xml has no CoSimulation modelIdentifier")
+    return m.group(1)
+
+
+def outputs_of(fmu):
+    md = read_model_description(str(fmu))
+    return [v.name for v in md.modelVariables if v.causality == "output"]
+
+
+def check_plain_simulation(tclrl, fmu, label, stop, step, work):
+    outputs = outputs_of(fmu)
+    ref = simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=stop, output_interval=step, output=outputs)
+    ours = tclrl_simulate(tclrl, fmu, stop, step, work / f"{label}.csv")
+    compare(f"{label}: tclrl fmu simulate == fmpy simulate_fmu", ref, ours, outputs)
+
+
+def k_schedule(seed, stop):
+    rng = random.Random(seed)
+    levels = [0.0, 0.1, 0.5, 1.0, 2.0, 7.0]
+    return [(float(t), rng.choice(levels)) for t in range(int(stop))]
+
+
+def fmpy_input(schedule, stop):
+    # A step signal for fmpy: the value holds over [t_i, t_{i+1}); repeated
+    # times mark the discontinuities (fmpy applies the right-hand value).
+    rows = []
+    for i, (t, k) in enumerate(schedule):
+        rows.append((t, k))
+        t_next = schedule[i + 1][0] if i + 1 < len(schedule) else stop
+        rows.append((t_next, k))
+    return np.array(rows, dtype=[("time", np.float64), ("k_in", np.float64)])
+
+
+def check_schedule(tclrl, fmu, label, schedule, stop, work):
+    outputs = ["P_total", "P_ref", "v"]
+    sched_csv = work / "schedule.csv"
+    with open(sched_csv, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time", "k_in"])
+        w.writerows(schedule)
+    ref = simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=stop, output_interval=1.0,
+                       input=fmpy_input(schedule, stop), output=outputs)
+    ours = tclrl_simulate(tclrl, fmu, stop, 1.0, work / f"{label}.csv", ["--input-file", str(sched_csv)])
+    compare(f"{label}: seeded k_in schedule, tclrl == fmpy", ref, ours, outputs)
+    return ref
+
+
+def check_source_build(fmu, schedule, stop, binary_result, work):
+    from fmpy import extract
+    from fmpy.build import build_platform_binary
+
+    unzipdir = Path(extract(str(fmu), unzipdir=str(work / "from_sources")))
+    shutil.rmtree(unzipdir / "binaries")
+    build_platform_binary(unzipdir)
+    outputs = ["P_total", "P_ref", "v"]
+    built = simulate_fmu(str(unzipdir), fmi_type="CoSimulation", stop_time=stop, output_interval=1.0,
+                         input=fmpy_input(schedule, stop), output=outputs)
+    compare("Feeder: binary compiled by fmpy from sources/ == shipped binary", binary_result, built, outputs)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tclrl", default=str(ROOT / "target" / "release" / "tclrl"))
+    ap.add_argument("--fmu", default=str(ROOT / "fmus" / "Feeder.fmu"))
+    ap.add_argument("--seed", type=int, default=2020)
+    args = ap.parse_args()
+    tclrl = str(Path(args.tclrl).resolve())
+
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        fmu = Path(args.fmu)
+        subprocess.run([tclrl, "export", str(ROOT / "modelica" / "TCLGrid.mo"), "--model", "TCLGrid.Feeder",
+                        "-o", str(fmu)], check=True)
+
+        fixture = build_fixture_fmu(work)
+        if fixture is not None:
+            check_plain_simulation(tclrl, fixture, "fixture first_order", 10.0, 0.1, work)
+        check_plain_simulation(tclrl, fmu, "Feeder (k_in = 0)", 200.0, 1.0, work)
+
+        problems = validate_fmu(str(fmu))
+        check("Feeder: fmpy validate_fmu", not problems, "; ".join(problems) if problems else "no problems")
+
+        stop = 200.0
+        schedule = k_schedule(args.seed, stop)
+        print(f"k_in schedule seed: {args.seed}")
+        binary_result = check_schedule(tclrl, fmu, "Feeder", schedule, stop, work)
+        check_source_build(fmu, schedule, stop, binary_result, work)
+
+    failed = [n for n, ok in CHECKS if not ok]
+    print(f"{len(CHECKS) - len(failed)} passed, {len(failed)} failed")
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()
