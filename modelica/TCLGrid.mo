@@ -5,7 +5,7 @@ package TCLGrid "Feeder of 20 thermostatically controlled loads (TCLs) with a vo
   // Conference 2020). Choices that are ours, not the paper's, are marked
   // "our choice" (see modelica/README.md).
 
-  model TCL "One thermostatically controlled load (air conditioner) with a hysteresis thermostat"
+  model TCL "One thermostatically controlled load with a hysteresis thermostat (as published: on raises theta)"
     parameter Real R(unit = "degC/kW") = 200 "Thermal resistance";
     parameter Real C(unit = "kJ/degC") = 2.0 "Thermal capacitance (R*C is a time constant in s)";
     parameter Real g0(unit = "1") = 0.14 "Conductance: power in p.u. at v = 1 p.u. when on";

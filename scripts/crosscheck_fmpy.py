@@ -84,7 +84,7 @@ def build_fixture_fmu(work):
     identifier = read_identifier(md_text)
     so = work / f"{identifier}.so"
     cc = os.environ.get("CC", "cc")
-    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(source), "-lm"], check=True)
+    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-DFIXTURE_ALL_SYMBOLS", "-o", str(so), str(source), "-lm"], check=True)
     fmu = work / "first_order.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
         z.writestr("modelDescription.xml", md_text)

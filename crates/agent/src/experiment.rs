@@ -161,6 +161,13 @@ pub struct TrainConfig {
     /// Only used when `binning` needs historical data.
     pub history: HistorySource,
     pub competing: CompetingConfig,
+    /// Length of the test window when it differs from the training window
+    /// (the paper's generalisation case: train on 175-375 s, test on
+    /// 175-575 s). Applies to the greedy test episodes and to the competing
+    /// approach's and baseline's test episodes; the best constant k is still
+    /// selected on the training window. `None`: `env.length`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub test_length: Option<f64>,
 }
 
 impl Default for TrainConfig {
@@ -177,13 +184,24 @@ impl Default for TrainConfig {
             binning: Binning::default(),
             history: HistorySource::default(),
             competing: CompetingConfig::default(),
+            test_length: None,
         }
     }
 }
 
 impl TrainConfig {
+    /// The episode settings of the test episodes: `env` with the window
+    /// length replaced by `test_length` when given.
+    pub fn test_env(&self) -> EnvConfig {
+        EnvConfig {
+            length: self.test_length.unwrap_or(self.env.length),
+            ..self.env.clone()
+        }
+    }
+
     pub fn validate(&self) -> Result<(), AgentError> {
         self.env.validate()?;
+        self.test_env().validate()?;
         self.qlearning.validate()?;
         if self.repeats == 0 || self.train_episodes == 0 || self.test_episodes == 0 {
             return Err(AgentError::InvalidConfig(
@@ -262,6 +280,9 @@ pub struct RepeatSummary {
 pub struct TrainSummary {
     pub seed: u64,
     pub env: EnvConfig,
+    /// Length of the test window when it differs from `env.length`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_length: Option<f64>,
     pub binning: Binning,
     pub repeats: Vec<RepeatSummary>,
     /// Test MSE pooled over all repeats (repeats x test_episodes values).
@@ -672,6 +693,7 @@ fn reference_run(
 ) -> Result<Reference, AgentError> {
     let needs_ca =
         cfg.binning.needs_history() && matches!(cfg.history, HistorySource::CompetingApproach);
+    let test_env = cfg.test_env();
     let tseeds: Vec<u64> = (0..cfg.test_episodes)
         .map(|e| test_seed(cfg.seed, e))
         .collect();
@@ -710,7 +732,7 @@ fn reference_run(
             history = trajs.iter().flatten().map(|s| s.apl).collect();
         }
         if cfg.competing.enabled {
-            let eps = constant_grid(pool, ctx, &cfg.env, &[best_k], &tseeds)?.remove(0);
+            let eps = constant_grid(pool, ctx, &test_env, &[best_k], &tseeds)?.remove(0);
             records.extend(
                 eps.iter()
                     .enumerate()
@@ -723,7 +745,7 @@ fn reference_run(
                 test: Stats::of(&competing_test_mse),
             });
             competing_trajectory = par_tasks(pool, ctx.factory, 1, |b, _| {
-                constant_episode(b, &cfg.env, best_k, tseeds[0], true)
+                constant_episode(b, &test_env, best_k, tseeds[0], true)
                     .map(|x| x.1.unwrap_or_default())
             })?
             .remove(0);
@@ -732,7 +754,7 @@ fn reference_run(
     let mut baseline_test_mse = None;
     let mut baseline_trajectory = Vec::new();
     if cfg.baseline {
-        let eps = constant_grid(pool, ctx, &cfg.env, &[0.0], &tseeds)?.remove(0);
+        let eps = constant_grid(pool, ctx, &test_env, &[0.0], &tseeds)?.remove(0);
         records.extend(
             eps.iter()
                 .enumerate()
@@ -742,7 +764,7 @@ fn reference_run(
     }
     if cfg.baseline || cfg.competing.enabled {
         baseline_trajectory = par_tasks(pool, ctx.factory, 1, |b, _| {
-            constant_episode(b, &cfg.env, 0.0, tseeds[0], true).map(|x| x.1.unwrap_or_default())
+            constant_episode(b, &test_env, 0.0, tseeds[0], true).map(|x| x.1.unwrap_or_default())
         })?
         .remove(0);
     }
@@ -766,7 +788,7 @@ fn train_repeat(
 ) -> Result<RepeatResult, AgentError> {
     let agent_seed = derive_seed(cfg.seed, "train", r as u64, "agent", 0);
     let mut rng = ChaCha8Rng::seed_from_u64(agent_seed);
-    let mut env = TclEnv::new(Borrowed(backend), cfg.env.clone())?;
+    let mut env = TclEnv::new(Borrowed(&mut *backend), cfg.env.clone())?;
     let levels = cfg.env.rpl.levels();
     let n_actions = env.n_actions();
     let mut records = Vec::new();
@@ -809,6 +831,10 @@ fn train_repeat(
         progress.inc(1);
     }
     let mut test_mse = Vec::with_capacity(cfg.test_episodes);
+    if cfg.test_length.is_some() {
+        drop(env);
+        env = TclEnv::new(Borrowed(backend), cfg.test_env())?;
+    }
     for e in 0..cfg.test_episodes {
         let ep = q_episode(
             &mut env,
@@ -970,6 +996,7 @@ pub fn run_train(cfg: &TrainConfig, ctx: &RunContext) -> Result<TrainSummary, Ag
     let summary = TrainSummary {
         seed: cfg.seed,
         env: cfg.env.clone(),
+        test_length: cfg.test_length,
         binning: cfg.binning.clone(),
         repeats: repeats
             .iter()
@@ -1278,6 +1305,43 @@ mod tests {
         .unwrap();
         assert_eq!(b.per_k.len(), 1);
         assert_eq!(b.best_k, 0.0);
+    }
+
+    #[test]
+    fn test_length_lengthens_test_episodes_but_not_training_or_selection() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = TrainConfig {
+            test_length: Some(50.0),
+            repeats: 2,
+            ..small_train()
+        };
+        let s = run_train(&cfg, &ctx(Some(dir.path()), 2, false)).unwrap();
+        assert_eq!(s.test_length, Some(50.0));
+        let recs: Vec<EpisodeRecord> = output::read_csv(&dir.path().join("episodes.csv")).unwrap();
+        for r in &recs {
+            let want = match r.phase.as_str() {
+                "train" | "select" => 30,
+                "test" | "evaluate" | "baseline" => 50,
+                p => panic!("unexpected phase {p}"),
+            };
+            assert_eq!(r.steps, want, "{r:?}");
+        }
+        // Training is unchanged by the longer test window.
+        let same = run_train(&small_train(), &ctx(None, 1, false)).unwrap();
+        assert_eq!(s.repeats[1].curve, same.repeats[1].curve);
+        assert_eq!(
+            s.competing.as_ref().unwrap().per_k,
+            same.competing.as_ref().unwrap().per_k
+        );
+        // A test window that is not a whole number of steps is rejected.
+        let bad = TrainConfig {
+            test_length: Some(50.5),
+            ..small_train()
+        };
+        assert!(run_train(&bad, &ctx(None, 1, false)).is_err());
+        // Without the override the config file does not mention it.
+        let text = output::to_toml(&small_train()).unwrap();
+        assert!(!text.contains("test_length"));
     }
 
     #[test]

@@ -1,23 +1,313 @@
-//! `tclrl baseline`, `sweep`, `train` and `reproduce`.
+//! `tclrl baseline`, `sweep`, `train` and `reproduce`: settings from a TOML
+//! config (every field of the agent's config structs), overridden by flags.
 
-use anyhow::{bail, Result};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use agent::{BackendFactory, NoProgress, Progress, RunContext};
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use fmu_backend::FmuBackend;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{de::DeserializeOwned, Serialize};
+use tcl_model::{Backend, BackendError, Feeder, FeederParams};
+
+use crate::simulate::{open_fmu, BackendKind};
 
 #[derive(Args)]
-pub struct ExperimentArgs {}
+pub struct ExperimentArgs {
+    #[arg(long, value_enum, default_value_t = BackendKind::Native)]
+    pub backend: BackendKind,
+    /// Feeder FMU for --backend fmu (default: fmus/Feeder.fmu, re-exported if stale).
+    #[arg(long)]
+    pub fmu: Option<PathBuf>,
+    /// TOML file with the run's settings (see --print-config for every field).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Master seed (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Worker threads (0 = one per core). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Output directory (default: results/<command>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Skip the repeats already finished in --out.
+    #[arg(long)]
+    pub resume: bool,
+    /// Any config field, as a dotted key and a TOML value:
+    /// --set env.dt=5 --set env.init='"deterministic"' --set repeats=2
+    #[arg(long = "set", value_parser = crate::parse_assignment)]
+    pub set: Vec<(String, String)>,
+    /// Print the fully resolved config as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// No progress bars or summary on stdout.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
 
 #[derive(Args)]
-pub struct ReproduceArgs {}
+pub struct ReproduceArgs {
+    #[arg(long, value_enum, default_value_t = BackendKind::Fmu)]
+    pub backend: BackendKind,
+    /// Feeder FMU for --backend fmu (default: fmus/Feeder.fmu, re-exported if stale).
+    #[arg(long)]
+    pub fmu: Option<PathBuf>,
+    #[arg(long, default_value = "results/paper")]
+    pub out: PathBuf,
+    /// The same experiments with far fewer episodes (for CI).
+    #[arg(long)]
+    pub quick: bool,
+    #[arg(long, default_value_t = 2020)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Reuse finished training repeats in --out.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
 
-pub fn baseline(_: &ExperimentArgs) -> Result<()> {
-    bail!("not wired yet")
+/// Progress bars with episodes/s and ETA.
+struct Bars {
+    bar: std::sync::Mutex<Option<ProgressBar>>,
 }
-pub fn sweep(_: &ExperimentArgs) -> Result<()> {
-    bail!("not wired yet")
+
+impl Bars {
+    fn new() -> Self {
+        Self {
+            bar: std::sync::Mutex::new(None),
+        }
+    }
 }
-pub fn train(_: &ExperimentArgs) -> Result<()> {
-    bail!("not wired yet")
+
+impl Progress for Bars {
+    fn start(&self, label: &str, total: u64) {
+        let bar = ProgressBar::new(total);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>14} [{bar:30}] {pos}/{len} episodes {per_sec} ETA {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(label.to_string());
+        bar.enable_steady_tick(Duration::from_millis(200));
+        if let Some(old) = self.bar.lock().expect("progress lock").replace(bar) {
+            old.finish_and_clear();
+        }
+    }
+    fn inc(&self, n: u64) {
+        if let Some(bar) = self.bar.lock().expect("progress lock").as_ref() {
+            bar.inc(n);
+        }
+    }
+    fn finish(&self) {
+        if let Some(bar) = self.bar.lock().expect("progress lock").take() {
+            bar.finish_and_clear();
+        }
+    }
 }
-pub fn reproduce(_: &ReproduceArgs) -> Result<()> {
-    bail!("not wired yet")
+
+/// One backend instance per worker: the native model, or an instance of the
+/// (shared, opened once) FMU.
+pub fn factory(kind: BackendKind, fmu: Option<fmi2::Fmu>) -> Box<BackendFactory> {
+    match (kind, fmu) {
+        (BackendKind::Fmu, Some(fmu)) => {
+            let fmu = std::sync::Arc::new(fmu);
+            Box::new(move || -> Result<Box<dyn Backend>, BackendError> {
+                let b = FmuBackend::new(&fmu).map_err(|e| BackendError::Other(e.to_string()))?;
+                Ok(Box::new(b))
+            })
+        }
+        _ => Box::new(|| -> Result<Box<dyn Backend>, BackendError> {
+            Ok(Box::new(Feeder::try_new(FeederParams::default())?))
+        }),
+    }
+}
+
+/// Config = defaults <- TOML file <- `--set` overrides <- `--seed`.
+fn resolve_config<C: Serialize + DeserializeOwned + Default>(args: &ExperimentArgs) -> Result<C> {
+    let mut value: toml::Value = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            // Parse into the typed config first so unknown fields are reported.
+            let typed: C = toml::from_str(&text)
+                .with_context(|| format!("{}: invalid config", path.display()))?;
+            toml::Value::try_from(typed)?
+        }
+        None => toml::Value::try_from(C::default())?,
+    };
+    for (key, raw) in &args.set {
+        set_dotted(&mut value, key, parse_toml_value(raw))?;
+    }
+    if let Some(seed) = args.seed {
+        set_dotted(&mut value, "seed", toml::Value::Integer(seed as i64))?;
+    }
+    let text = toml::to_string(&value)?;
+    toml::from_str(&text).context("invalid settings (from --set)")
+}
+
+fn parse_toml_value(raw: &str) -> toml::Value {
+    // `x = <raw>` as a TOML document; anything that is not a TOML value is a string.
+    toml::from_str::<toml::Table>(&format!("x = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("x"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()))
+}
+
+fn set_dotted(root: &mut toml::Value, key: &str, value: toml::Value) -> Result<()> {
+    let mut node = root;
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let table = node
+            .as_table_mut()
+            .with_context(|| format!("--set {key}: `{}` is not a table", parts[..i].join(".")))?;
+        if i + 1 == parts.len() {
+            table.insert(part.to_string(), value);
+            return Ok(());
+        }
+        node = table
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    bail!("--set: empty key")
+}
+
+fn seed_of(value: &impl Serialize) -> u64 {
+    toml::Value::try_from(value)
+        .ok()
+        .and_then(|v| v.get("seed").and_then(|s| s.as_integer()))
+        .unwrap_or(0) as u64
+}
+
+fn run_experiment<C, S>(
+    args: &ExperimentArgs,
+    name: &str,
+    run: impl FnOnce(&C, &RunContext) -> Result<S, agent::AgentError>,
+    report: impl FnOnce(&S) -> String,
+) -> Result<()>
+where
+    C: Serialize + DeserializeOwned + Default,
+{
+    let cfg: C = resolve_config(args)?;
+    if args.print_config {
+        print!("{}", toml::to_string(&cfg)?);
+        return Ok(());
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("results").join(name));
+    let fmu = open_fmu(args.backend, args.fmu.as_deref(), args.quiet)?;
+    let factory = factory(args.backend, fmu);
+    let bars = Bars::new();
+    let ctx = RunContext {
+        factory: factory.as_ref(),
+        threads: args.threads,
+        out_dir: Some(&out),
+        resume: args.resume,
+        progress: if args.quiet { &NoProgress } else { &bars },
+    };
+    let summary = run(&cfg, &ctx).with_context(|| format!("{name} on the {} backend", args.backend))?;
+    if !args.quiet {
+        println!("{}", report(&summary));
+        println!(
+            "seed {}; outputs in {} (config.toml, episodes.csv, summary.json, figures)",
+            seed_of(&cfg),
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+fn sweep_report(s: &agent::SweepSummary) -> String {
+    let mut text = format!(
+        "{} ({} episodes, {:.2} s)\n{:>6} {:>10} {:>10} {:>10}\n",
+        s.label, s.episodes, s.wall_time_s, "k", "median", "mean", "std"
+    );
+    for k in &s.per_k {
+        text += &format!(
+            "{:>6} {:>10.5} {:>10.5} {:>10.5}\n",
+            k.k, k.stats.median, k.stats.mean, k.stats.std
+        );
+    }
+    if let Some(e) = &s.evaluation {
+        text += &format!(
+            "best k = {} (median on fresh episodes {:.5})\n",
+            s.best_k, e.stats.median
+        );
+    }
+    text
+}
+
+pub fn baseline(args: &ExperimentArgs) -> Result<()> {
+    run_experiment(args, "baseline", agent::run_baseline, sweep_report)
+}
+
+pub fn sweep(args: &ExperimentArgs) -> Result<()> {
+    run_experiment(args, "sweep", agent::run_sweep, sweep_report)
+}
+
+pub fn train(args: &ExperimentArgs) -> Result<()> {
+    run_experiment(args, "train", agent::run_train, |s: &agent::TrainSummary| {
+        let mut text = format!(
+            "Q-learning: {} repeats, {} episodes in {:.2} s\ntest MSE: median {:.5} mean {:.5} std {:.5}\n",
+            s.repeats.len(),
+            s.episodes,
+            s.wall_time_s,
+            s.test.median,
+            s.test.mean,
+            s.test.std
+        );
+        if let Some(b) = &s.baseline {
+            text += &format!("baseline (k = 0) test median {:.5}\n", b.median);
+        }
+        if let Some(c) = &s.competing {
+            text += &format!(
+                "competing approach: best k = {}, test median {:.5}\n",
+                c.best_k, c.test.median
+            );
+        }
+        if let Some(r) = s.ratio_to_competing {
+            text += &format!("ratio RL / best constant k (medians): {r:.3}\n");
+        }
+        text
+    })
+}
+
+pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
+    // PAPER-WIRING: replaced once crates/paper exists.
+    let _ = (&args.fmu, args.quick, args.seed, args.threads, &args.out, args.resume, args.quiet, args.backend);
+    bail!("reproduce: not wired yet")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn set_values_are_parsed_as_toml_with_strings_as_fallback() {
+        assert_eq!(parse_toml_value("5"), toml::Value::Integer(5));
+        assert_eq!(parse_toml_value("0.5"), toml::Value::Float(0.5));
+        assert_eq!(parse_toml_value("false"), toml::Value::Boolean(false));
+        assert_eq!(
+            parse_toml_value("deterministic"),
+            toml::Value::String("deterministic".into())
+        );
+    }
+
+    #[test]
+    fn dotted_keys_reach_nested_tables() {
+        let mut v = toml::Value::try_from(agent::TrainConfig::default()).unwrap();
+        set_dotted(&mut v, "env.dt", toml::Value::Float(5.0)).unwrap();
+        set_dotted(&mut v, "competing.enabled", toml::Value::Boolean(false)).unwrap();
+        let cfg: agent::TrainConfig = toml::from_str(&toml::to_string(&v).unwrap()).unwrap();
+        assert_eq!(cfg.env.dt, 5.0);
+        assert!(!cfg.competing.enabled);
+    }
 }

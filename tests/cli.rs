@@ -1,0 +1,134 @@
+//! End-to-end tests of the `tclrl` binary: export, `fmu info`,
+//! `fmu simulate`, `simulate` on both backends, and clear errors.
+
+mod common;
+
+use common::{column, feeder_fmu, read_csv, tclrl, tclrl_ok};
+
+#[test]
+fn fmu_info_describes_the_exported_feeder() {
+    let out = tclrl_ok(&["fmu", "info", feeder_fmu().to_str().unwrap()]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    for needle in [
+        "FMI Version          2.0",
+        "Co-Simulation",
+        "TCLGrid.Feeder",
+        "linux64",
+        "Continuous States    21",
+        "k_in",
+        "P_total",
+        "tcl20.theta_start",
+    ] {
+        assert!(text.contains(needle), "`{needle}` missing from:\n{text}");
+    }
+}
+
+#[test]
+fn fmu_simulate_writes_one_row_per_communication_point_with_all_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("k2.csv");
+    tclrl_ok(&[
+        "fmu",
+        "simulate",
+        feeder_fmu().to_str().unwrap(),
+        "--stop",
+        "20",
+        "--step",
+        "0.5",
+        "--input",
+        "k_in=7",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let (header, rows) = read_csv(&out);
+    assert_eq!(header, ["time", "P_total", "P_ref", "v"]);
+    assert_eq!(rows.len(), 41);
+    let v = column(&out, "v");
+    assert!(v.iter().all(|v| (0.9 - 1e-12..=1.1 + 1e-12).contains(v)));
+}
+
+#[test]
+fn fmu_simulate_follows_an_input_file_like_the_fmu_backend_follows_a_k_schedule() {
+    let dir = tempfile::tempdir().unwrap();
+    let schedule = dir.path().join("schedule.csv");
+    std::fs::write(&schedule, "time,k_in\n0,0\n3,2\n7,0.5\n12,7\n").unwrap();
+    let a = dir.path().join("fmu_simulate.csv");
+    let b = dir.path().join("simulate_fmu.csv");
+    let c = dir.path().join("simulate_native.csv");
+    let fmu = feeder_fmu().to_str().unwrap();
+    let s = schedule.to_str().unwrap();
+    tclrl_ok(&[
+        "fmu", "simulate", fmu, "--stop", "20", "--step", "1", "--input-file", s, "--out",
+        a.to_str().unwrap(),
+    ]);
+    for (backend, out) in [("fmu", &b), ("native", &c)] {
+        tclrl_ok(&[
+            "simulate", "--backend", backend, "--fmu", fmu, "--stop", "20", "--step", "1",
+            "--k-schedule", s, "--out", out.to_str().unwrap(),
+        ]);
+    }
+    for name in ["P_total", "v"] {
+        let (xa, xb, xc) = (column(&a, name), column(&b, name), column(&c, name));
+        assert_eq!(xa, xb, "{name}: fmu simulate vs simulate --backend fmu");
+        let worst = xa.iter().zip(&xc).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-8, "{name}: FMU vs native differ by {worst:e}");
+    }
+}
+
+#[test]
+fn simulate_with_temperatures_adds_theta_and_on_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("t.csv");
+    tclrl_ok(&[
+        "simulate", "--backend", "native", "--stop", "10", "--step", "1", "--k", "2",
+        "--stochastic", "--seed", "3", "--with-temperatures", "--out", out.to_str().unwrap(),
+    ]);
+    let (header, rows) = read_csv(&out);
+    assert_eq!(header.len(), 4 + 40);
+    assert_eq!(header[4], "theta_1");
+    assert_eq!(header[43], "on_20");
+    assert_eq!(rows.len(), 11);
+}
+
+#[test]
+fn opening_a_file_that_is_not_an_fmu_fails_with_a_clear_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let bogus = dir.path().join("bogus.fmu");
+    std::fs::write(&bogus, b"this is not a zip archive").unwrap();
+    let out = tclrl(&["fmu", "info", bogus.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bogus.fmu") && err.to_lowercase().contains("zip"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn unknown_variable_names_get_suggestions() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = tclrl(&[
+        "fmu", "simulate", feeder_fmu().to_str().unwrap(), "--stop", "1", "--step", "1",
+        "--output", "P_totl", "--out", dir.path().join("x.csv").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("P_totl") && err.contains("P_total"), "{err}");
+}
+
+#[test]
+fn export_rejects_arrays_of_components_naming_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let mo = dir.path().join("Bad.mo");
+    std::fs::write(
+        &mo,
+        "model Bad\n  model C\n    Real x(start = 1);\n  equation\n    der(x) = -x;\n  end C;\n  C c[3];\nend Bad;\n",
+    )
+    .unwrap();
+    let out = tclrl(&[
+        "export", mo.to_str().unwrap(), "--model", "Bad", "-o",
+        dir.path().join("Bad.fmu").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(":7") && err.contains("array"), "{err}");
+    assert!(!dir.path().join("Bad.fmu").exists());
+}
