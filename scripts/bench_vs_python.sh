@@ -6,13 +6,15 @@
 #      tclrl native backend, fmugym + NumPy tabular Q-learning;
 #   b. per-step cost (1 s step at k = 2, 3 outputs read) of the same FMU binary
 #      under a plain C loop (dlopen; the FMU's own compute), tclrl, fmpy, fmugym;
-#   c. `tclrl reproduce --backend fmu` with --threads 1 and 2.
+#   c. `tclrl reproduce --backend fmu` with --threads 1 and 2;
+#   d. the importer wrapper's own per-call overhead, in process (criterion
+#      bench `cargo bench -p fmi2 --bench step_overhead`).
 #
 # Works from a clean clone: builds tclrl, exports fmus/Feeder.fmu, compiles
 # scripts/bench/c_loop.c, creates .venv-bench from scripts/bench/requirements.txt
 # (PyPI). Prints a table; raw results go to results/bench/vs_python.{json,txt}.
 #
-# Usage: scripts/bench_vs_python.sh [--repeats N] [--steps N] [--sections a,b,c]
+# Usage: scripts/bench_vs_python.sh [--repeats N] [--steps N] [--sections a,b,c,d]
 #                                   [--quick-reproduce] [--reproduce-repeats N] [--no-build]
 # (defaults: 3 rounds of every timing, 100000 steps per per-step run, full
 # reproduce once per thread count; --no-build uses the existing
@@ -21,7 +23,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-repeats=3 steps=100000 sections=a,b,c reproduce_mode=full reproduce_repeats=1 build=1
+repeats=3 steps=100000 sections=a,b,c,d reproduce_mode=full reproduce_repeats=1 build=1
 while [ $# -gt 0 ]; do
     case "$1" in
         --repeats) repeats=$2; shift 2 ;;
@@ -30,7 +32,7 @@ while [ $# -gt 0 ]; do
         --quick-reproduce) reproduce_mode=quick; shift ;;
         --reproduce-repeats) reproduce_repeats=$2; shift 2 ;;
         --no-build) build=0; shift ;;
-        -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
         *) echo "unknown argument: $1" >&2; exit 2 ;;
     esac
 done

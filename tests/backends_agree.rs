@@ -57,7 +57,10 @@ fn baseline_and_sweep_give_the_same_episode_mses_on_both_backends() {
     let dir = tempfile::tempdir().unwrap();
     for cmd in ["baseline", "sweep"] {
         let extra = ["--set", "episodes=10"];
-        let (f, n) = (dir.path().join(format!("{cmd}_fmu")), dir.path().join(format!("{cmd}_native")));
+        let (f, n) = (
+            dir.path().join(format!("{cmd}_fmu")),
+            dir.path().join(format!("{cmd}_native")),
+        );
         run(cmd, "fmu", &f, &extra);
         run(cmd, "native", &n, &extra);
         assert_same_episodes(&f, &n, 1e-6);
@@ -72,20 +75,41 @@ fn training_gives_the_same_test_median_on_both_backends() {
     run("train", "native", &n, &[]);
     let median = |d: &Path| -> f64 {
         let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap())
+                .unwrap();
         s["test"]["median"].as_f64().unwrap()
     };
     let (mf, mn) = (median(&f), median(&n));
-    assert!((mf - mn).abs() <= 0.01 * mn, "test medians: FMU {mf} vs native {mn}");
+    assert!(
+        (mf - mn).abs() <= 0.01 * mn,
+        "test medians: FMU {mf} vs native {mn}"
+    );
 }
 
 #[test]
 fn the_same_seed_gives_identical_episodes_with_one_and_two_threads() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("t1"), dir.path().join("t2"));
-    let small = ["--set", "repeats=2", "--set", "train_episodes=20", "--set", "test_episodes=5"];
-    run("train", "fmu", &a, &[&small[..], &["--threads", "1"]].concat());
-    run("train", "fmu", &b, &[&small[..], &["--threads", "2"]].concat());
+    let small = [
+        "--set",
+        "repeats=2",
+        "--set",
+        "train_episodes=20",
+        "--set",
+        "test_episodes=5",
+    ];
+    run(
+        "train",
+        "fmu",
+        &a,
+        &[&small[..], &["--threads", "1"]].concat(),
+    );
+    run(
+        "train",
+        "fmu",
+        &b,
+        &[&small[..], &["--threads", "2"]].concat(),
+    );
     assert_eq!(
         std::fs::read(a.join("episodes.csv")).unwrap(),
         std::fs::read(b.join("episodes.csv")).unwrap()

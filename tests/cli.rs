@@ -58,19 +58,43 @@ fn fmu_simulate_follows_an_input_file_like_the_fmu_backend_follows_a_k_schedule(
     let fmu = feeder_fmu().to_str().unwrap();
     let s = schedule.to_str().unwrap();
     tclrl_ok(&[
-        "fmu", "simulate", fmu, "--stop", "20", "--step", "1", "--input-file", s, "--out",
+        "fmu",
+        "simulate",
+        fmu,
+        "--stop",
+        "20",
+        "--step",
+        "1",
+        "--input-file",
+        s,
+        "--out",
         a.to_str().unwrap(),
     ]);
     for (backend, out) in [("fmu", &b), ("native", &c)] {
         tclrl_ok(&[
-            "simulate", "--backend", backend, "--fmu", fmu, "--stop", "20", "--step", "1",
-            "--k-schedule", s, "--out", out.to_str().unwrap(),
+            "simulate",
+            "--backend",
+            backend,
+            "--fmu",
+            fmu,
+            "--stop",
+            "20",
+            "--step",
+            "1",
+            "--k-schedule",
+            s,
+            "--out",
+            out.to_str().unwrap(),
         ]);
     }
     for name in ["P_total", "v"] {
         let (xa, xb, xc) = (column(&a, name), column(&b, name), column(&c, name));
         assert_eq!(xa, xb, "{name}: fmu simulate vs simulate --backend fmu");
-        let worst = xa.iter().zip(&xc).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        let worst = xa
+            .iter()
+            .zip(&xc)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-8, "{name}: FMU vs native differ by {worst:e}");
     }
 }
@@ -80,8 +104,21 @@ fn simulate_with_temperatures_adds_theta_and_on_columns() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("t.csv");
     tclrl_ok(&[
-        "simulate", "--backend", "native", "--stop", "10", "--step", "1", "--k", "2",
-        "--stochastic", "--seed", "3", "--with-temperatures", "--out", out.to_str().unwrap(),
+        "simulate",
+        "--backend",
+        "native",
+        "--stop",
+        "10",
+        "--step",
+        "1",
+        "--k",
+        "2",
+        "--stochastic",
+        "--seed",
+        "3",
+        "--with-temperatures",
+        "--out",
+        out.to_str().unwrap(),
     ]);
     let (header, rows) = read_csv(&out);
     assert_eq!(header.len(), 4 + 40);
@@ -98,7 +135,10 @@ fn opening_a_file_that_is_not_an_fmu_fails_with_a_clear_message() {
     let out = tclrl(&["fmu", "info", bogus.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bogus.fmu") && err.to_lowercase().contains("zip"), "{err}");
+    assert!(
+        err.contains("bogus.fmu") && err.to_lowercase().contains("zip"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
 }
 
@@ -106,8 +146,17 @@ fn opening_a_file_that_is_not_an_fmu_fails_with_a_clear_message() {
 fn unknown_variable_names_get_suggestions() {
     let dir = tempfile::tempdir().unwrap();
     let out = tclrl(&[
-        "fmu", "simulate", feeder_fmu().to_str().unwrap(), "--stop", "1", "--step", "1",
-        "--output", "P_totl", "--out", dir.path().join("x.csv").to_str().unwrap(),
+        "fmu",
+        "simulate",
+        feeder_fmu().to_str().unwrap(),
+        "--stop",
+        "1",
+        "--step",
+        "1",
+        "--output",
+        "P_totl",
+        "--out",
+        dir.path().join("x.csv").to_str().unwrap(),
     ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -124,7 +173,11 @@ fn export_rejects_arrays_of_components_naming_the_line() {
     )
     .unwrap();
     let out = tclrl(&[
-        "export", mo.to_str().unwrap(), "--model", "Bad", "-o",
+        "export",
+        mo.to_str().unwrap(),
+        "--model",
+        "Bad",
+        "-o",
         dir.path().join("Bad.fmu").to_str().unwrap(),
     ]);
     assert!(!out.status.success());

@@ -5,7 +5,8 @@
  * functions directly: instantiate, setup, initialise, then N times
  *     fmi2SetReal(k_in = K); fmi2DoStep(t, H); fmi2GetReal(3 outputs)
  * which is exactly what one control step of the Q-learning loop asks of the
- * FMU. Only the loop is timed (CLOCK_MONOTONIC); the best of REPEATS runs
+ * FMU. Only the loop is timed, in wall time (CLOCK_MONOTONIC) and in CPU
+ * time (CLOCK_PROCESS_CPUTIME_ID); the best of REPEATS runs
  * (each on a fresh instance from t = 0, so every run simulates the same
  * trajectory) is printed, with the last outputs as a sanity check.
  *
@@ -13,7 +14,8 @@
  * standard's function list (no FMI headers are needed).
  *
  * Usage: c_loop LIB.so GUID RESOURCE_URI N H K REPEATS VR_K VR_OUT1 VR_OUT2 VR_OUT3
- * Output (one line, key=value): best_s, median_s, us_per_step, outputs.
+ * Output (one line, key=value): best_s, median_s, best_cpu_s, us_per_step
+ * (from best_s), the last outputs.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
@@ -60,9 +62,9 @@ static void *sym(void *lib, const char *name) {
     return p;
 }
 
-static double now(void) {
+static double clock_s(clockid_t id) {
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    clock_gettime(id, &ts);
     return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
@@ -115,6 +117,7 @@ int main(int argc, char **argv) {
 
     Callbacks cb = {logger, calloc, free, NULL, NULL};
     double *times = malloc(sizeof(double) * (size_t)repeats);
+    double *cpu_times = malloc(sizeof(double) * (size_t)repeats);
     double out[3] = {0, 0, 0};
     double checksum = 0;
     for (int r = 0; r < repeats; r++) {
@@ -128,7 +131,7 @@ int main(int argc, char **argv) {
         CHECK(exit_init(c), "fmi2ExitInitializationMode");
         double t = 0.0;
         checksum = 0;
-        double t0 = now();
+        double t0 = clock_s(CLOCK_MONOTONIC), c0 = clock_s(CLOCK_PROCESS_CPUTIME_ID);
         for (long i = 0; i < n; i++) {
             CHECK(set_real(c, &vr_k, 1, &k), "fmi2SetReal");
             CHECK(do_step(c, t, h, 1), "fmi2DoStep");
@@ -136,17 +139,20 @@ int main(int argc, char **argv) {
             checksum += out[0];
             t = (double)(i + 1) * h;
         }
-        times[r] = now() - t0;
+        times[r] = clock_s(CLOCK_MONOTONIC) - t0;
+        cpu_times[r] = clock_s(CLOCK_PROCESS_CPUTIME_ID) - c0;
         terminate(c);
         free_instance(c);
     }
     qsort(times, (size_t)repeats, sizeof(double), cmp_double);
+    qsort(cpu_times, (size_t)repeats, sizeof(double), cmp_double);
     double best = times[0], median = times[repeats / 2];
-    printf("best_s=%.6f median_s=%.6f us_per_step=%.4f steps=%ld repeats=%d "
+    printf("best_s=%.6f median_s=%.6f best_cpu_s=%.6f us_per_step=%.4f steps=%ld repeats=%d "
            "out0=%.12g out1=%.12g out2=%.12g mean_out0=%.12g\n",
-           best, median, 1e6 * best / (double)n, n, repeats, out[0], out[1], out[2],
+           best, median, cpu_times[0], 1e6 * best / (double)n, n, repeats, out[0], out[1], out[2],
            checksum / (double)n);
     free(times);
+    free(cpu_times);
     dlclose(lib);
     return 0;
 }

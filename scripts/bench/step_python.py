@@ -12,7 +12,8 @@ communication step at k_in = 2 with the 3 outputs read, deterministic feeder
 --tool fmugym-reset: cost of one fmugym env.reset() (re-extract +
                 re-instantiate), per call.
 
-Only the loop is timed; best and median of --repeats fresh runs. Prints JSON.
+Only the loop is timed, in wall and in CPU time (process_time); best and
+median of --repeats fresh runs. Prints JSON.
 """
 
 import argparse
@@ -44,13 +45,13 @@ def fmpy_loop(fmu, n, k, repeats):
             s.enterInitializationMode()
             s.exitInitializationMode()
             t = 0.0
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for i in range(n):
                 s.setReal([vr_k], [k])
                 s.doStep(currentCommunicationPoint=t, communicationStepSize=1.0)
                 last = s.getReal(outs)
                 t = (i + 1) * 1.0
-            times.append(time.perf_counter() - t0)
+            times.append((time.perf_counter() - t0, time.process_time() - c0))
             s.terminate()
             s.freeInstance()
     finally:
@@ -66,10 +67,10 @@ def fmugym_loop(fmu, n, k, repeats):
     times, last = [], None
     for _ in range(repeats):
         env.reset(seed=0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n):
             last, _, _, _, _ = env.step(a)
-        times.append(time.perf_counter() - t0)
+        times.append((time.perf_counter() - t0, time.process_time() - c0))
     env.close()
     return times, [float(x) for x in last]
 
@@ -81,10 +82,10 @@ def fmugym_reset(fmu, n, repeats):
     env.reset(seed=0)
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(n):
             env.reset()
-        times.append(time.perf_counter() - t0)
+        times.append((time.perf_counter() - t0, time.process_time() - c0))
     env.close()
     return times
 
@@ -104,12 +105,14 @@ def main():
         times, last = fmugym_loop(args.fmu, args.steps, args.k, args.repeats)
     else:
         times = fmugym_reset(args.fmu, args.steps, args.repeats)
-    best, med = min(times), statistics.median(times)
+    wall = [w for w, _ in times]
+    best, med = min(wall), statistics.median(wall)
     print(json.dumps({
         "tool": args.tool,
         "calls": args.steps,
         "best_s": best,
         "median_s": med,
+        "best_cpu_s": min(c for _, c in times),
         "us_per_call_best": 1e6 * best / args.steps,
         "us_per_call_median": 1e6 * med / args.steps,
         "last_outputs": last,

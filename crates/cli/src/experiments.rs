@@ -213,7 +213,8 @@ where
         resume: args.resume,
         progress: if args.quiet { &NoProgress } else { &bars },
     };
-    let summary = run(&cfg, &ctx).with_context(|| format!("{name} on the {} backend", args.backend))?;
+    let summary =
+        run(&cfg, &ctx).with_context(|| format!("{name} on the {} backend", args.backend))?;
     if !args.quiet {
         println!("{}", report(&summary));
         println!(
@@ -254,8 +255,12 @@ pub fn sweep(args: &ExperimentArgs) -> Result<()> {
 }
 
 pub fn train(args: &ExperimentArgs) -> Result<()> {
-    run_experiment(args, "train", agent::run_train, |s: &agent::TrainSummary| {
-        let mut text = format!(
+    run_experiment(
+        args,
+        "train",
+        agent::run_train,
+        |s: &agent::TrainSummary| {
+            let mut text = format!(
             "Q-learning: {} repeats, {} episodes in {:.2} s\ntest MSE: median {:.5} mean {:.5} std {:.5}\n",
             s.repeats.len(),
             s.episodes,
@@ -264,25 +269,35 @@ pub fn train(args: &ExperimentArgs) -> Result<()> {
             s.test.mean,
             s.test.std
         );
-        if let Some(b) = &s.baseline {
-            text += &format!("baseline (k = 0) test median {:.5}\n", b.median);
-        }
-        if let Some(c) = &s.competing {
-            text += &format!(
-                "competing approach: best k = {}, test median {:.5}\n",
-                c.best_k, c.test.median
-            );
-        }
-        if let Some(r) = s.ratio_to_competing {
-            text += &format!("ratio RL / best constant k (medians): {r:.3}\n");
-        }
-        text
-    })
+            if let Some(b) = &s.baseline {
+                text += &format!("baseline (k = 0) test median {:.5}\n", b.median);
+            }
+            if let Some(c) = &s.competing {
+                text += &format!(
+                    "competing approach: best k = {}, test median {:.5}\n",
+                    c.best_k, c.test.median
+                );
+            }
+            if let Some(r) = s.ratio_to_competing {
+                text += &format!("ratio RL / best constant k (medians): {r:.3}\n");
+            }
+            text
+        },
+    )
 }
 
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
     // PAPER-WIRING: replaced once crates/paper exists.
-    let _ = (&args.fmu, args.quick, args.seed, args.threads, &args.out, args.resume, args.quiet, args.backend);
+    let _ = (
+        &args.fmu,
+        args.quick,
+        args.seed,
+        args.threads,
+        &args.out,
+        args.resume,
+        args.quiet,
+        args.backend,
+    );
     bail!("reproduce: not wired yet")
 }
 

@@ -106,11 +106,23 @@ pub fn info(fmu: &Fmu) -> String {
         }
         row(&mut s, "Capabilities", &caps.join(", "));
     }
-    row(&mut s, "Continuous States", &md.model_structure.derivatives.len().to_string());
-    row(&mut s, "Event Indicators", &md.number_of_event_indicators.to_string());
+    row(
+        &mut s,
+        "Continuous States",
+        &md.model_structure.derivatives.len().to_string(),
+    );
+    row(
+        &mut s,
+        "Event Indicators",
+        &md.number_of_event_indicators.to_string(),
+    );
     row(&mut s, "Variables", &md.model_variables.len().to_string());
     row(&mut s, "Generation Tool", &opt(&md.generation_tool));
-    row(&mut s, "Generation Date", &opt(&md.generation_date_and_time));
+    row(
+        &mut s,
+        "Generation Date",
+        &opt(&md.generation_date_and_time),
+    );
 
     let _ = writeln!(s, "\nDefault Experiment\n");
     match &md.default_experiment {
@@ -215,7 +227,11 @@ impl InputTable {
         if header.get(0).map(str::trim) != Some("time") {
             bail!("{}: the first column must be `time`", path.display());
         }
-        let names: Vec<String> = header.iter().skip(1).map(|s| s.trim().to_string()).collect();
+        let names: Vec<String> = header
+            .iter()
+            .skip(1)
+            .map(|s| s.trim().to_string())
+            .collect();
         let mut rows: Vec<(f64, Vec<String>)> = Vec::new();
         for (i, rec) in reader.records().enumerate() {
             let rec = rec.with_context(|| format!("{}: row {}", path.display(), i + 2))?;
@@ -230,7 +246,12 @@ impl InputTable {
             }
             let values: Vec<String> = rec.iter().skip(1).map(|s| s.trim().to_string()).collect();
             if values.len() != names.len() {
-                bail!("{}: row {}: expected {} values", path.display(), i + 2, names.len());
+                bail!(
+                    "{}: row {}: expected {} values",
+                    path.display(),
+                    i + 2,
+                    names.len()
+                );
             }
             rows.push((t, values));
         }
@@ -255,7 +276,7 @@ impl InputTable {
 }
 
 fn simulate(args: &FmuSimulateArgs) -> Result<()> {
-    if !(args.step > 0.0) || !(args.stop > args.start) {
+    if !crate::positive(args.step) || !crate::positive(args.stop - args.start) {
         bail!("need --step > 0 and --stop > --start");
     }
     let fmu = Fmu::open(&args.fmu).with_context(|| format!("opening {}", args.fmu.display()))?;
@@ -273,7 +294,11 @@ fn simulate(args: &FmuSimulateArgs) -> Result<()> {
     for name in &outputs {
         columns.push((name.clone(), fmu.variable(name)?.variable_type()));
     }
-    let inputs = args.input_file.as_deref().map(InputTable::read).transpose()?;
+    let inputs = args
+        .input_file
+        .as_deref()
+        .map(InputTable::read)
+        .transpose()?;
 
     let mut inst = fmu.instantiate("tclrl", false, false)?;
     for (name, value) in &args.set {

@@ -11,7 +11,11 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "tclrl", version, about = "FMI 2.0 co-simulation harness and the TCL Q-learning study")]
+#[command(
+    name = "tclrl",
+    version,
+    about = "FMI 2.0 co-simulation harness and the TCL Q-learning study"
+)]
 struct Cli {
     /// More log output (repeat for more).
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
@@ -69,6 +73,11 @@ fn run(command: Command) -> Result<()> {
         Command::Train(args) => experiments::train(&args),
         Command::Reproduce(args) => experiments::reproduce(&args),
     }
+}
+
+/// A finite, strictly positive number (false for NaN).
+pub(crate) fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
 }
 
 /// Parse `NAME=VALUE`.

@@ -69,7 +69,9 @@ pub enum AnyBackend {
 impl AnyBackend {
     pub fn open(kind: BackendKind, fmu: Option<&fmi2::Fmu>) -> Result<Self> {
         Ok(match kind {
-            BackendKind::Native => AnyBackend::Native(Box::new(Feeder::new(FeederParams::default()))),
+            BackendKind::Native => {
+                AnyBackend::Native(Box::new(Feeder::new(FeederParams::default())))
+            }
             BackendKind::Fmu => {
                 let fmu = fmu.context("the FMU backend needs an FMU")?;
                 AnyBackend::Fmu(Box::new(FmuBackend::new(fmu)?))
@@ -125,7 +127,9 @@ impl KSchedule {
             let row = row.with_context(|| format!("{}: row {}", path.display(), i + 2))?;
             let parse = |j: usize| -> Result<f64> {
                 row.get(j)
-                    .with_context(|| format!("{}: row {} has no column {}", path.display(), i + 2, j + 1))?
+                    .with_context(|| {
+                        format!("{}: row {} has no column {}", path.display(), i + 2, j + 1)
+                    })?
                     .trim()
                     .parse::<f64>()
                     .with_context(|| format!("{}: row {}: not a number", path.display(), i + 2))
@@ -150,7 +154,7 @@ impl KSchedule {
 }
 
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    if !(args.step > 0.0) || !(args.stop > 0.0) {
+    if !crate::positive(args.step) || !crate::positive(args.stop) {
         bail!("--stop and --step must be positive");
     }
     let schedule = match (&args.k_schedule, args.k) {
@@ -173,7 +177,12 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     any.backend().reset(seed)?;
     let n = any.backend().n_tcl();
 
-    let mut header = vec!["time".to_string(), "P_total".into(), "P_ref".into(), "v".into()];
+    let mut header = vec![
+        "time".to_string(),
+        "P_total".into(),
+        "P_ref".into(),
+        "v".into(),
+    ];
     if args.with_temperatures {
         header.extend((1..=n).map(|i| format!("theta_{i}")));
         header.extend((1..=n).map(|i| format!("on_{i}")));

@@ -483,11 +483,15 @@ fn instances_states_and_fmus_can_move_between_threads() {
 /// `tests/fixtures/first_order.xml`; it must stay the description the tests use.
 #[test]
 fn committed_fixture_description_matches_the_test_helper() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/first_order.xml");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/first_order.xml");
     let expected = common::Md::default().xml();
     if std::env::var_os("FMI2_BLESS").is_some() {
         std::fs::write(&path, &expected).unwrap();
     }
     let committed = std::fs::read_to_string(&path).expect("tests/fixtures/first_order.xml");
-    assert_eq!(committed, expected, "regenerate with FMI2_BLESS=1 cargo test -p fmi2");
+    assert_eq!(
+        committed, expected,
+        "regenerate with FMI2_BLESS=1 cargo test -p fmi2"
+    );
 }

@@ -236,7 +236,11 @@ fn parse_event(message: &str) -> Option<SwitchEvent> {
     let rest = message.strip_prefix("event at t=")?;
     let (time, rest) = rest.split_once(": ")?;
     let (name, value) = rest.split_once(" = ")?;
-    let tcl = name.strip_prefix("tcl")?.strip_suffix(".on")?.parse().ok()?;
+    let tcl = name
+        .strip_prefix("tcl")?
+        .strip_suffix(".on")?
+        .parse()
+        .ok()?;
     let on = match value.trim() {
         "true" => true,
         "false" => false,

@@ -90,7 +90,11 @@ fn check_all(label: &str, stop: f64, step: f64, step_down: bool) {
     let mut worst = Discrepancy::default();
     for seed in 0..20 {
         let d = run_pair(seed, stop, step, step_down);
-        assert!(d.dp <= MAX_DP, "{label} seed {seed}: max |dP_total| = {:e}", d.dp);
+        assert!(
+            d.dp <= MAX_DP,
+            "{label} seed {seed}: max |dP_total| = {:e}",
+            d.dp
+        );
         assert!(d.dv <= MAX_DV, "{label} seed {seed}: max |dv| = {:e}", d.dv);
         assert!(
             d.dt_event <= MAX_DT_EVENT,
