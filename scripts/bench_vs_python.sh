@@ -32,7 +32,7 @@ while [ $# -gt 0 ]; do
         --quick-reproduce) reproduce_mode=quick; shift ;;
         --reproduce-repeats) reproduce_repeats=$2; shift 2 ;;
         --no-build) build=0; shift ;;
-        -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
         *) echo "unknown argument: $1" >&2; exit 2 ;;
     esac
 done

@@ -263,7 +263,7 @@ def table(res):
         e = res["experiment"]
         gw, gc = e["fmugym"]["wall"]["best"], e["fmugym"]["cpu"]["best"]
         lines += ["", "a. Paper's Q-learning experiment, 5 x (100 + 50) episodes x 200 steps, 1 thread, "
-                  f"whole process, {res['repeats']} rounds",
+                  f"whole process, {e['rounds']} rounds",
                   f"  {'tool':30s} {'wall best':>9s} {'median':>8s} {'CPU best':>9s} "
                   f"{'fmugym/tool (wall)':>19s} {'(CPU)':>7s}"]
         for k, label in (("fmugym", "fmugym + gymnasium + NumPy"), ("tclrl_fmu", "tclrl train --backend fmu"),
@@ -275,7 +275,7 @@ def table(res):
                      f"native >= 50x fmugym (measured {ratio(gw, e['tclrl_native']['wall']['best']):.1f}x)")
     if "steps" in res:
         s = res["steps"]
-        lines += ["", f"b. Per step (1 s, k = 2, 3 outputs read), {s['steps']} steps, best of {res['repeats']} "
+        lines += ["", f"b. Per step (1 s, k = 2, 3 outputs read), {s['steps']} steps, best of {s['rounds']} "
                   "rounds; overhead = tool - C loop",
                   f"  {'tool':34s} {'CPU us':>8s} {'overhead':>9s} {'ovh/tclrl':>10s} {'wall us':>8s} {'overhead':>9s}"]
         resol = s["resolution_cpu_us_per_step"]
@@ -343,22 +343,27 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     work = out / "work"
     work.mkdir(exist_ok=True)
-    res = {"machine": machine(), "fmu": a.fmu, "started": time.strftime("%Y-%m-%d %H:%M:%S"),
-           "repeats": a.repeats}
+    # Sections measured now replace those of an earlier run in the same
+    # results file; the others are kept (each section carries its own time).
+    path = out / "vs_python.json"
+    res = json.loads(path.read_text()) if path.exists() else {}
+    res.update({"machine": machine(), "fmu": a.fmu, "repeats": a.repeats})
     sections = set(a.sections.split(","))
-    if "a" in sections:
-        res["experiment"] = bench_experiment(a, work)
-    if "b" in sections:
-        res["steps"] = bench_steps(a, work)
-    if "c" in sections:
-        res["reproduce"] = bench_reproduce(a, work)
-    if "d" in sections:
-        res["criterion"] = bench_criterion(a)
+    runners = {"a": ("experiment", lambda: bench_experiment(a, work)),
+               "b": ("steps", lambda: bench_steps(a, work)),
+               "c": ("reproduce", lambda: bench_reproduce(a, work)),
+               "d": ("criterion", lambda: bench_criterion(a))}
+    for key in "abcd":
+        if key in sections:
+            name, run = runners[key]
+            started = time.strftime("%Y-%m-%d %H:%M:%S")
+            res[name] = {**run(), "measured_at": started, "rounds": a.repeats,
+                         "load_average_before": os.getloadavg()}
     text = table(res)
     print(text)
-    (out / "vs_python.json").write_text(json.dumps(res, indent=2) + "\n")
+    path.write_text(json.dumps(res, indent=2) + "\n")
     (out / "vs_python.txt").write_text(text.lstrip("\n") + "\n")
-    log(f"raw results: {out / 'vs_python.json'}")
+    log(f"raw results: {path}")
 
 
 if __name__ == "__main__":

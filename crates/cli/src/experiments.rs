@@ -287,18 +287,28 @@ pub fn train(args: &ExperimentArgs) -> Result<()> {
 }
 
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
-    // PAPER-WIRING: replaced once crates/paper exists.
-    let _ = (
-        &args.fmu,
-        args.quick,
-        args.seed,
-        args.threads,
-        &args.out,
-        args.resume,
-        args.quiet,
-        args.backend,
-    );
-    bail!("reproduce: not wired yet")
+    let fmu = open_fmu(args.backend, args.fmu.as_deref(), args.quiet)?;
+    let factory = factory(args.backend, fmu);
+    let bars = Bars::new();
+    let opts = paper::ReproduceOptions {
+        quick: args.quick,
+        seed: args.seed,
+        threads: args.threads,
+        out_dir: args.out.clone(),
+        backend: args.backend.to_string(),
+        resume: args.resume,
+    };
+    let progress: &dyn Progress = if args.quiet { &NoProgress } else { &bars };
+    let summary = paper::reproduce(&opts, factory.as_ref(), progress)
+        .with_context(|| format!("reproducing the paper on the {} backend", args.backend))?;
+    if !args.quiet {
+        println!(
+            "report: {} ({:.1} s)",
+            args.out.join("report.md").display(),
+            summary.total_wall_time_s
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

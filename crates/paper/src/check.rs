@@ -71,8 +71,8 @@ pub const REQUIRED_TABLES: &[TableSpec] = &[
 
 /// Words that stand for a missing value.
 const PLACEHOLDERS: &[&str] = &[
-    "nan", "inf", "infinity", "-", "--", "—", "–", "n/a", "na", "?", "tbd", "todo", "none",
-    "null", "missing",
+    "nan", "inf", "infinity", "-", "--", "—", "–", "n/a", "na", "?", "tbd", "todo", "none", "null",
+    "missing",
 ];
 
 /// A markdown table found under a heading.

@@ -97,10 +97,19 @@ pub const TABLE4: [(&str, Mms); 12] = [
     ("100 bins in [0.9; 1.7]", mms(0.0127, 0.0142, 0.0066)),
     ("HB CA HD", mms(0.0123, 0.0134, 0.0045)),
     ("HB QL HD (32 episodes)", mms(0.0126, 0.0136, 0.0042)),
-    ("HB CA HD (200 episodes training)", mms(0.0122, 0.0131, 0.0039)),
+    (
+        "HB CA HD (200 episodes training)",
+        mms(0.0122, 0.0131, 0.0039),
+    ),
     ("10 quantile bins, CA HD", mms(0.0128, 0.0134, 0.0039)),
-    ("10 quantile bins, QL HD (32 episodes)", mms(0.0126, 0.0137, 0.0049)),
-    ("10 bins, RPL as bin edge, CA HD", mms(0.0123, 0.0131, 0.0037)),
+    (
+        "10 quantile bins, QL HD (32 episodes)",
+        mms(0.0126, 0.0137, 0.0049),
+    ),
+    (
+        "10 bins, RPL as bin edge, CA HD",
+        mms(0.0123, 0.0131, 0.0037),
+    ),
     (
         "10 bins, RPL as bin edge, QL HD (32 episodes)",
         mms(0.0126, 0.0132, 0.0035),

@@ -221,7 +221,11 @@ impl Plan {
                         enabled: true,
                         ks: CONSTANT_KS.to_vec(),
                         // Every deterministic episode is the same realisation.
-                        select_episodes: if deterministic { 1 } else { s.constant_episodes },
+                        select_episodes: if deterministic {
+                            1
+                        } else {
+                            s.constant_episodes
+                        },
                     },
                     ..TrainConfig::default()
                 },
@@ -229,8 +233,18 @@ impl Plan {
         };
         let (n, long) = (s.train_episodes, s.long_train_episodes);
         let qlearning = vec![
-            train("ql/det_1s", "deterministic, RPL 1.2, 1 s", env(det, c12, 1.0), n),
-            train("ql/det_5s", "deterministic, RPL 1.2, 5 s", env(det, c12, 5.0), n),
+            train(
+                "ql/det_1s",
+                "deterministic, RPL 1.2, 1 s",
+                env(det, c12, 1.0),
+                n,
+            ),
+            train(
+                "ql/det_5s",
+                "deterministic, RPL 1.2, 5 s",
+                env(det, c12, 5.0),
+                n,
+            ),
             train(
                 "ql/det_1s_long",
                 "deterministic, RPL 1.2, 1 s, longer training",
@@ -243,8 +257,18 @@ impl Plan {
                 env(det, c12, 5.0),
                 long,
             ),
-            train(MAIN_QL_DIR, "stochastic, RPL 1.2, 1 s", env(sto, c12, 1.0), n),
-            train("ql/stoch_5s", "stochastic, RPL 1.2, 5 s", env(sto, c12, 5.0), n),
+            train(
+                MAIN_QL_DIR,
+                "stochastic, RPL 1.2, 1 s",
+                env(sto, c12, 1.0),
+                n,
+            ),
+            train(
+                "ql/stoch_5s",
+                "stochastic, RPL 1.2, 5 s",
+                env(sto, c12, 5.0),
+                n,
+            ),
             train(
                 "ql/stoch_1s_long",
                 "stochastic, RPL 1.2, 1 s, longer training",
@@ -417,7 +441,11 @@ mod tests {
         let mut all: Vec<String> = dirs(&f);
         all.sort();
         all.dedup();
-        assert_eq!(all.len(), dirs(&f).len(), "every experiment has its own dir");
+        assert_eq!(
+            all.len(),
+            dirs(&f).len(),
+            "every experiment has its own dir"
+        );
     }
 
     #[test]

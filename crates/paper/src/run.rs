@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::plan::{ConstantCase, Plan, TrainRun};
 use crate::{
-    check_report, figures, report, verdict, ExperimentTime, Machine, PaperError,
-    ReproduceOptions, ReproduceSummary,
+    check_report, figures, report, verdict, ExperimentTime, Machine, PaperError, ReproduceOptions,
+    ReproduceSummary,
 };
 
 /// A constant-control case: the baseline and every constant k.
@@ -138,14 +138,14 @@ impl Runner<'_> {
         let sweep_dir = root.join("sweep");
         let s = run_sweep(&case.sweep, &self.ctx(&sweep_dir, &label))
             .map_err(experiment_err(&case.dir))?;
-        let baseline = b
-            .per_k
-            .first()
-            .map(|k| k.stats)
-            .ok_or_else(|| PaperError::MissingResult {
-                experiment: case.dir.clone(),
-                what: "the baseline produced no statistics".into(),
-            })?;
+        let baseline =
+            b.per_k
+                .first()
+                .map(|k| k.stats)
+                .ok_or_else(|| PaperError::MissingResult {
+                    experiment: case.dir.clone(),
+                    what: "the baseline produced no statistics".into(),
+                })?;
         let wall = t0.elapsed().as_secs_f64();
         self.times.push(ExperimentTime {
             dir: case.dir.clone(),
@@ -188,7 +188,8 @@ impl Runner<'_> {
         let t0 = Instant::now();
         let dir = self.opts.out_dir.join(&run.dir);
         let label = self.labelled(&run.dir);
-        let s = run_train(&run.config, &self.ctx(&dir, &label)).map_err(experiment_err(&run.dir))?;
+        let s =
+            run_train(&run.config, &self.ctx(&dir, &label)).map_err(experiment_err(&run.dir))?;
         let r = train_result(run, &s, &dir, t0.elapsed().as_secs_f64())?;
         self.times.push(ExperimentTime {
             dir: run.dir.clone(),
@@ -221,8 +222,7 @@ fn train_result(
         .ratio_to_competing
         .ok_or_else(|| missing("no ratio to the competing approach"))?;
     let path = dir.join("episodes.csv");
-    let records: Vec<EpisodeRecord> =
-        output::read_csv(&path).map_err(experiment_err(&run.dir))?;
+    let records: Vec<EpisodeRecord> = output::read_csv(&path).map_err(experiment_err(&run.dir))?;
     let phase = |p: &str| -> Vec<f64> {
         records
             .iter()
@@ -259,7 +259,9 @@ pub(crate) fn reproduce(
 ) -> Result<ReproduceSummary, PaperError> {
     let t0 = Instant::now();
     let plan = Plan::new(opts.seed, opts.quick);
-    let plan_toml = plan.to_toml().map_err(|e| PaperError::Config(e.to_string()))?;
+    let plan_toml = plan
+        .to_toml()
+        .map_err(|e| PaperError::Config(e.to_string()))?;
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| {
         PaperError::Output(agent::AgentError::Io {
             path: opts.out_dir.display().to_string(),

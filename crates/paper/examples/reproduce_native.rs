@@ -1,0 +1,52 @@
+//! `tclrl reproduce` on the native backend, for timing and inspection.
+//!
+//! `cargo run --release -p paper --example reproduce_native -- [--quick] [--threads N] [--seed S] OUT_DIR`
+
+use std::path::PathBuf;
+
+use agent::NoProgress;
+use paper::{reproduce, ReproduceOptions};
+use tcl_model::{Backend, BackendError, Feeder, FeederParams};
+
+fn factory() -> Result<Box<dyn Backend>, BackendError> {
+    Ok(Box::new(Feeder::try_new(FeederParams::default())?))
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut opts = ReproduceOptions {
+        quick: false,
+        seed: 0,
+        threads: 2,
+        out_dir: PathBuf::from("reproduce-native"),
+        backend: "native".into(),
+        resume: false,
+    };
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--quick" => opts.quick = true,
+            "--resume" => opts.resume = true,
+            "--threads" => opts.threads = args.next().ok_or("--threads N")?.parse()?,
+            "--seed" => opts.seed = args.next().ok_or("--seed S")?.parse()?,
+            dir => opts.out_dir = PathBuf::from(dir),
+        }
+    }
+    let s = reproduce(&opts, &factory, &NoProgress)?;
+    let episodes: usize = s.experiments.iter().map(|e| e.episodes).sum();
+    println!(
+        "{} mode: {} episodes in {:.2} s; report: {}",
+        if s.quick { "quick" } else { "full" },
+        episodes,
+        s.total_wall_time_s,
+        s.report.display()
+    );
+    for v in &s.verdicts {
+        println!(
+            "[{}] {}: {}",
+            if v.holds { "holds" } else { "no" },
+            v.finding,
+            v.ours
+        );
+    }
+    Ok(())
+}
