@@ -296,8 +296,12 @@ def table(res):
         r = s["fmugym_reset"]
         lines.append(f"  fmugym env.reset() (re-extract + re-instantiate): {r['cpu']['ms_per_reset_best']:.2f} ms CPU, "
                      f"{r['wall']['ms_per_reset_best']:.2f} ms wall")
-        lines.append(f"  resolution of CPU tool - C differences: about {resol:.3f} us/step "
-                     f"(wall: {s['resolution_wall_us_per_step']:.3f}); ovh/tclrl divides by max(tclrl overhead, resolution)")
+        if s["rounds"] < 2:
+            lines.append("  resolution of tool - C differences: unknown with one round (use --repeats >= 3)")
+        else:
+            lines.append(f"  resolution of CPU tool - C differences: about {resol:.3f} us/step "
+                         f"(wall: {s['resolution_wall_us_per_step']:.3f}); "
+                         "ovh/tclrl divides by max(tclrl overhead, resolution)")
     if "reproduce" in res:
         r = res["reproduce"]
         lines += ["", f"c. tclrl reproduce --backend fmu ({r['mode']} mode)"]
@@ -347,7 +351,7 @@ def main():
     # results file; the others are kept (each section carries its own time).
     path = out / "vs_python.json"
     res = json.loads(path.read_text()) if path.exists() else {}
-    res.update({"machine": machine(), "fmu": a.fmu, "repeats": a.repeats})
+    res.update({"machine": machine(), "fmu": a.fmu})
     sections = set(a.sections.split(","))
     runners = {"a": ("experiment", lambda: bench_experiment(a, work)),
                "b": ("steps", lambda: bench_steps(a, work)),
