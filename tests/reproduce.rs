@@ -25,7 +25,12 @@ fn quick_reproduction_on_the_fmu_writes_a_complete_report() {
     if let Err(problems) = paper::check_report(&report) {
         panic!("report.md is incomplete:\n{}", problems.join("\n"));
     }
-    for table in ["## Table 1", "## Table 2", "## Table 4", "## Dependence on the RPL"] {
+    for table in [
+        "## Table 1",
+        "## Table 2",
+        "## Table 4",
+        "## Dependence on the RPL",
+    ] {
         assert!(report.contains(table), "missing `{table}`");
     }
     // Every embedded figure exists, as PNG and SVG.
@@ -33,7 +38,10 @@ fn quick_reproduction_on_the_fmu_writes_a_complete_report() {
     for line in report.lines().filter(|l| l.starts_with("![")) {
         let link = &line[line.find("](").unwrap() + 2..line.rfind(')').unwrap()];
         assert!(out.join(link).is_file(), "missing figure {link}");
-        assert!(out.join(link.replace(".png", ".svg")).is_file(), "missing SVG of {link}");
+        assert!(
+            out.join(link.replace(".png", ".svg")).is_file(),
+            "missing SVG of {link}"
+        );
         figures += 1;
     }
     assert!(figures >= 5, "only {figures} figures embedded");
