@@ -18,5 +18,6 @@ echo "== cargo test"
 cargo test --workspace --release
 
 echo "== fmpy cross-checks"
-cargo build --release -p tclrl
+# `cargo test` built target/release/tclrl for the end-to-end tests; reuse it
+# (a separate `cargo build -p tclrl` would rebuild with other features).
 PATH="$PWD/.venv/bin:$PATH" .venv/bin/python scripts/crosscheck_fmpy.py --tclrl target/release/tclrl
