@@ -57,7 +57,7 @@ fn main() -> std::process::ExitCode {
     match run(cli.command) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             std::process::ExitCode::FAILURE
         }
     }
@@ -73,6 +73,23 @@ fn run(command: Command) -> Result<()> {
         Command::Train(args) => experiments::train(&args),
         Command::Reproduce(args) => experiments::reproduce(&args),
     }
+}
+
+/// The error and its causes, joined by ": ", leaving out a cause whose text
+/// its wrapper already shows (the libraries' messages include their cause,
+/// and also expose it as `source()` for programs that walk the chain).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if !text.contains(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+    }
+    text
 }
 
 /// A finite, strictly positive number (false for NaN).
@@ -107,4 +124,16 @@ pub(crate) fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<(
     tmp.persist(path)
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_chain_leaves_out_causes_already_in_the_message() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(io).context("reading x.csv: no such file").context("simulating");
+        assert_eq!(error_chain(&e), "simulating: reading x.csv: no such file");
+    }
 }

@@ -133,6 +133,8 @@ fn write_atomically(out: &Path, bytes: &[u8]) -> Result<(), CodegenError> {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
     };
+    // `-o new/dir/x.fmu` and a fresh clone's `fmus/` both just work.
+    std::fs::create_dir_all(dir).map_err(|e| CodegenError::io(dir, e))?;
     let mut tmp = tempfile::Builder::new()
         .prefix(".fmu-codegen-")
         .suffix(".tmp")
