@@ -118,12 +118,16 @@ static fmi2Status fail(Instance *c, const char *func, const char *what) {
 /* Model evaluation helpers                                            */
 /* ------------------------------------------------------------------ */
 
+/* dx = f(t, x). x may be md.r itself (a stage written in place); the
+ * derivatives go straight into dx, and md.r + n (the der() variables) is
+ * left as it was. */
 static void rhs(Instance *c, double t, const double *x, double *dx) {
     int n = info->n_states;
     c->md.time = t;
-    if (n > 0) memcpy(c->md.r, x, (size_t)n * sizeof(double));
+    if (n > 0 && x != c->md.r) memcpy(c->md.r, x, (size_t)n * sizeof(double));
+    c->md.dx = dx;
     fmu_model_eval(&c->md);
-    if (n > 0) memcpy(dx, c->md.r + n, (size_t)n * sizeof(double));
+    c->md.dx = c->md.r + n;
     c->s.n_rhs++;
 }
 
@@ -258,7 +262,7 @@ static const double d1 = -12715105075.0 / 11282082432.0, d3 = 87487479700.0 / 32
  * t_new, y1). */
 static double dopri_step(Instance *c, double t, double h, double t_new) {
     int j, n = info->n_states;
-    double *x = c->x, *y = c->ytmp, err = 0.0;
+    double *x = c->x, *y = c->md.r, err = 0.0; /* stages in place */
     for (j = 0; j < n; j++) y[j] = x[j] + h * a21 * c->k1[j];
     rhs(c, t + c2 * h, y, c->k2);
     for (j = 0; j < n; j++) y[j] = x[j] + h * (a31 * c->k1[j] + a32 * c->k2[j]);
@@ -279,7 +283,8 @@ static double dopri_step(Instance *c, double t, double h, double t_new) {
     for (j = 0; j < n; j++) {
         double e = h * (e1 * c->k1[j] + e3 * c->k3[j] + e4 * c->k4[j] + e5 * c->k5[j] +
                         e6 * c->k6[j] + e7 * c->k7[j]);
-        double sk = c->s.atol + c->s.rtol * fmax(fabs(x[j]), fabs(c->y1[j]));
+        double ax = fabs(x[j]), ay = fabs(c->y1[j]);
+        double sk = c->s.atol + c->s.rtol * (ax > ay ? ax : ay); /* fmax without NaN rules */
         err += (e / sk) * (e / sk);
     }
     return n > 0 ? sqrt(err / n) : 0.0;
@@ -334,18 +339,22 @@ static double initial_step(Instance *c, double t, double hmax) {
 /* Indicator k's relation at time t on the dense output differs from the
  * frozen relation value; g value returned in *gk. */
 static int changed_at(Instance *c, double t0, double h, double t, int k, double *gk) {
-    dense_eval(c, t0, h, t, c->ytmp);
+    dense_eval(c, t0, h, t, c->md.r);
     c->md.time = t;
-    if (info->n_states > 0)
-        memcpy(c->md.r, c->ytmp, (size_t)info->n_states * sizeof(double));
     fmu_model_eval(&c->md);
     fmu_model_relations(&c->md, c->g, c->now);
     *gk = c->g[k];
     return c->now[k] != c->md.rel[k];
 }
 
-/* Earliest time in (t0, t1] at which a relation changes (Illinois method on
- * each changed indicator, bracket shrunk to a few ulp of t). */
+/* Relation k changing to value now needs no event (see ModelInfo.rel_quiet). */
+static int quiet_change(int k, int now) {
+    return (info->rel_quiet[k] & (now ? FMU_QUIET_RISE : FMU_QUIET_FALL)) != 0;
+}
+
+/* Earliest time in (t0, t1] at which a relation changes in a way that needs
+ * an event (Illinois method on each such indicator, bracket shrunk to a few
+ * ulp of t). */
 static double locate_event(Instance *c, double t0, double h, double t1) {
     int k;
     double best = t1;
@@ -353,7 +362,7 @@ static double locate_event(Instance *c, double t0, double h, double t1) {
     for (k = 0; k < info->n_rel; k++) {
         double ta, tb, ga, gb, gm, tm;
         int side = 0, it;
-        if (c->now1[k] == c->md.rel[k]) continue;
+        if (c->now1[k] == c->md.rel[k] || quiet_change(k, c->now1[k])) continue;
         if (best == t1) gb = c->g1[k];
         else if (!changed_at(c, t0, h, best, k, &gb)) continue;
         if (changed_at(c, t0, h, t0, k, &ga)) {
@@ -432,7 +441,7 @@ static fmi2Status integrate(Instance *c, double t_end) {
         if (!(err == err)) err = 1e10; /* NaN: reject */
         fac11 = pow(err, expo1);
         if (err <= 1.0) {
-            int k, changed = 0;
+            int k, changed = 0, quiet = 0;
             S->n_steps++;
             fac = fac11 / pow(S->facold, beta);
             fac = fmax(facc2, fmin(facc1, fac / safe));
@@ -442,8 +451,12 @@ static fmi2Status integrate(Instance *c, double t_end) {
             S->facold = fmax(err, 1e-4);
             /* md.r holds the values at (t_new, y1) from the k7 stage */
             fmu_model_relations(&c->md, c->g1, c->now1);
-            for (k = 0; k < info->n_rel; k++)
-                if (c->now1[k] != c->md.rel[k]) changed = 1;
+            for (k = 0; k < info->n_rel; k++) {
+                if (c->now1[k] != c->md.rel[k]) {
+                    if (quiet_change(k, c->now1[k])) quiet = 1;
+                    else changed = 1;
+                }
+            }
             /* a step shortened to hit t_end says little about the next one */
             S->h = (last && h < S->h) ? fmax(hnew, S->h) : hnew;
             if (changed) {
@@ -481,6 +494,14 @@ static fmi2Status integrate(Instance *c, double t_end) {
                     c->k1[j] = c->k7[j];
                 }
                 S->time = t_new;
+                if (quiet) {
+                    /* Only changes that cannot fire a when-branch and that
+                     * no equation reads: take them over at the step end and
+                     * bring the conditions' edge memory up to date (they
+                     * can only have fallen), without an event. */
+                    for (k = 0; k < info->n_rel; k++) c->md.rel[k] = c->now1[k];
+                    fmu_model_whens(&c->md, 0);
+                }
             }
         } else {
             S->n_rejected++;
@@ -524,7 +545,9 @@ static void layout_arrays(Instance *c) {
     c->rc4 = d; d += n;
     c->rc5 = d; d += n;
     c->g = d; d += nrel;
-    c->g1 = d;
+    c->g1 = d; d += nrel;
+    c->md.cp = d;
+    c->md.dx = c->md.r + n;
     c->md.b = p; p += nb;
     c->md.pre_b = p; p += nb;
     c->ev_b = p; p += nb;
@@ -585,7 +608,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     *c = tmp;
     len = strlen(instanceName);
     c->name = (char *)inst_alloc(c, len + 1, 1);
-    c->nd = (size_t)3 * info->n_real + (size_t)15 * n + (size_t)2 * nrel;
+    c->nd = (size_t)3 * info->n_real + (size_t)15 * n + (size_t)2 * nrel + info->n_cp;
     c->ni = (size_t)3 * info->n_bool + (size_t)3 * info->n_int + (size_t)3 * nrel + info->n_cond;
     c->dblock = (double *)inst_alloc(c, c->nd, sizeof(double));
     c->iblock = (int *)inst_alloc(c, c->ni, sizeof(int));

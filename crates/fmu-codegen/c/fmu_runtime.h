@@ -29,6 +29,9 @@ typedef struct {
     int *pre_i;
     int *rel;  /* frozen relation values, one per event indicator */
     int *cond; /* last value of every when-branch condition (edge detection) */
+    double *cp; /* parameter-only subexpressions, computed by fmu_model_initial */
+    double *dx; /* where fmu_model_eval writes der(states): r + n_states, except
+                 * while the solver evaluates a stage into its own vector */
 } ModelData;
 
 typedef struct {
@@ -38,16 +41,26 @@ typedef struct {
     int n_states;
     int n_rel;
     int n_cond;
+    int n_cp; /* length of ModelData.cp */
     int n_disc_real, n_disc_bool, n_disc_int;
     const unsigned char *real_set, *bool_set, *int_set;
     const char *const *real_names, *const *bool_names, *const *int_names;
     const int *disc_real, *disc_bool, *disc_int;
+    /* Per relation: FMU_QUIET_FALL / FMU_QUIET_RISE if that change of its
+     * value needs no event (read only by when conditions, in which it cannot
+     * make any condition rise): the frozen value is then just updated at the
+     * end of the step. */
+    const unsigned char *rel_quiet;
 } ModelInfo;
+
+#define FMU_QUIET_FALL 1
+#define FMU_QUIET_RISE 2
 
 FMU_INTERNAL extern const ModelInfo fmu_model_info;
 /* Default (literal) start values; everything else is zero on entry. */
 FMU_INTERNAL void fmu_model_defaults(ModelData *m);
-/* Calculated parameters and calculated start values of states/discretes. */
+/* Calculated parameters, the parameter-only subexpressions (cp) and
+ * calculated start values of states/discretes. */
 FMU_INTERNAL void fmu_model_initial(ModelData *m);
 /* Assignments then derivatives, with relations frozen at m->rel. */
 FMU_INTERNAL void fmu_model_eval(ModelData *m);

@@ -78,7 +78,16 @@ pub(crate) struct Analysis {
     /// Calculated parameters in evaluation order.
     pub calculated_parameters: Vec<VarId>,
     pub relations: Vec<Relation>,
+    /// Per relation: which changes of its value need no event (bit
+    /// [`QUIET_FALL`]: true -> false, bit [`QUIET_RISE`]: false -> true).
+    pub quiet: Vec<u8>,
 }
+
+/// A true -> false change of the relation cannot make any `when` condition
+/// rise and the relation is read by no continuous-time code.
+pub(crate) const QUIET_FALL: u8 = 1;
+/// Same for a false -> true change.
+pub(crate) const QUIET_RISE: u8 = 2;
 
 impl Analysis {
     /// Value reference of `der(states[j])`.
@@ -322,6 +331,7 @@ pub(crate) fn analyse(model: &Model) -> Result<Analysis, CodegenError> {
         }
     }
 
+    let quiet = quiet_changes(model, &relations);
     Ok(Analysis {
         vr,
         start,
@@ -332,7 +342,140 @@ pub(crate) fn analyse(model: &Model) -> Result<Analysis, CodegenError> {
         n_int: next_int,
         calculated_parameters,
         relations,
+        quiet,
     })
+}
+
+/// Which value changes of each relation need no event (see [`QUIET_FALL`],
+/// [`QUIET_RISE`]).
+///
+/// A relation read by continuous-time code (an assignment, a derivative or
+/// the operands of a relation) always needs one: the equations change with
+/// it. A relation read only by `when` conditions needs one only in the
+/// direction that can make a condition rise: where it occurs with positive
+/// polarity (under an even number of `not`, through `and`/`or` and the
+/// branches of `if`) a true -> false change can only make conditions fall;
+/// with negative polarity the same holds for false -> true. Any other
+/// occurrence (inside an `if` condition, a comparison of Booleans, a
+/// `min`/`max`/`abs` kink) counts as both. Because each such change is
+/// monotone in the harmless direction, no condition can become true at any
+/// time while only such changes happen, whatever their order: the runtime
+/// then updates the frozen value at the end of the step instead of locating
+/// the change and restarting the integrator.
+fn quiet_changes(model: &Model, relations: &[Relation]) -> Vec<u8> {
+    let n = relations.len();
+    let index = |op: CompareOp, a: &Expr, b: &Expr| {
+        relations
+            .iter()
+            .position(|r| r.op == op && r.lhs == *a && r.rhs == *b)
+    };
+    // used[k]: read by continuous-time code; pos/neg: polarities in conditions.
+    let mut used = vec![false; n];
+    let mut pos = vec![false; n];
+    let mut neg = vec![false; n];
+    fn continuous(
+        e: &Expr,
+        index: &dyn Fn(CompareOp, &Expr, &Expr) -> Option<usize>,
+        used: &mut [bool],
+    ) {
+        match e {
+            Expr::Real(_) | Expr::Boolean(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) => {}
+            Expr::Neg(a) | Expr::Not(a) => continuous(a, index, used),
+            Expr::Binary(_, a, b) => {
+                continuous(a, index, used);
+                continuous(b, index, used);
+            }
+            Expr::Compare(op, a, b) => {
+                if let Some(k) = index(*op, a, b) {
+                    used[k] = true;
+                }
+                continuous(a, index, used);
+                continuous(b, index, used);
+            }
+            Expr::Call(f, args) => {
+                if let Some(r) = kink_relation(*f, args) {
+                    if let Some(k) = index(r.op, &r.lhs, &r.rhs) {
+                        used[k] = true;
+                    }
+                }
+                args.iter().for_each(|a| continuous(a, index, used));
+            }
+            Expr::If(c, a, b) => {
+                continuous(c, index, used);
+                continuous(a, index, used);
+                continuous(b, index, used);
+            }
+        }
+    }
+    /// `pol`: Some(true) positive, Some(false) negative, None both.
+    fn condition(
+        e: &Expr,
+        pol: Option<bool>,
+        index: &dyn Fn(CompareOp, &Expr, &Expr) -> Option<usize>,
+        pos: &mut [bool],
+        neg: &mut [bool],
+    ) {
+        match e {
+            Expr::Real(_) | Expr::Boolean(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) => {}
+            Expr::Not(a) => condition(a, pol.map(|p| !p), index, pos, neg),
+            Expr::Binary(BinaryOp::And | BinaryOp::Or, a, b) => {
+                condition(a, pol, index, pos, neg);
+                condition(b, pol, index, pos, neg);
+            }
+            Expr::Neg(a) => condition(a, None, index, pos, neg),
+            Expr::Binary(_, a, b) => {
+                condition(a, None, index, pos, neg);
+                condition(b, None, index, pos, neg);
+            }
+            Expr::Compare(op, a, b) => {
+                if let Some(k) = index(*op, a, b) {
+                    pos[k] |= pol != Some(false);
+                    neg[k] |= pol != Some(true);
+                }
+                condition(a, None, index, pos, neg);
+                condition(b, None, index, pos, neg);
+            }
+            Expr::Call(f, args) => {
+                if let Some(r) = kink_relation(*f, args) {
+                    if let Some(k) = index(r.op, &r.lhs, &r.rhs) {
+                        pos[k] = true;
+                        neg[k] = true;
+                    }
+                }
+                args.iter()
+                    .for_each(|a| condition(a, None, index, pos, neg));
+            }
+            Expr::If(c, a, b) => {
+                condition(c, None, index, pos, neg);
+                condition(a, pol, index, pos, neg);
+                condition(b, pol, index, pos, neg);
+            }
+        }
+    }
+    for e in model
+        .assignments
+        .iter()
+        .map(|a| &a.value)
+        .chain(model.derivatives.iter().map(|d| &d.value))
+    {
+        continuous(e, &index, &mut used);
+    }
+    for r in relations {
+        continuous(&r.lhs, &index, &mut used);
+        continuous(&r.rhs, &index, &mut used);
+    }
+    for br in model.whens.iter().flat_map(|w| &w.branches) {
+        condition(&br.condition, Some(true), &index, &mut pos, &mut neg);
+    }
+    (0..n)
+        .map(|k| {
+            if used[k] {
+                0
+            } else {
+                (if neg[k] { 0 } else { QUIET_FALL }) | (if pos[k] { 0 } else { QUIET_RISE })
+            }
+        })
+        .collect()
 }
 
 fn default_value(ty: ScalarType) -> Value {
@@ -777,6 +920,72 @@ mod tests {
         let an = analyse(&m).unwrap();
         // x < 1 appears twice and is also min(x, 1)'s kink: one indicator.
         assert_eq!(an.relations.len(), 1);
+    }
+
+    #[test]
+    fn only_condition_changes_that_cannot_fire_a_branch_are_quiet() {
+        let mut m = model(vec![
+            ("x", VarKind::State, Some(Expr::Real(0.0))),
+            ("y", VarKind::State, Some(Expr::Real(0.0))),
+        ]);
+        let x = || b(Expr::Var(VarId(0)));
+        let y = || b(Expr::Var(VarId(1)));
+        let lt = Expr::Compare(CompareOp::Lt, x(), b(Expr::Real(1.0)));
+        let gt = Expr::Compare(CompareOp::Gt, x(), b(Expr::Real(2.0)));
+        let neg = Expr::Compare(CompareOp::Gt, y(), b(Expr::Real(3.0)));
+        let both = Expr::Compare(CompareOp::Lt, y(), b(Expr::Real(4.0)));
+        let cont = Expr::Compare(CompareOp::Gt, y(), b(Expr::Real(5.0)));
+        // der(y) reads `y > 5`: every change of it is an event.
+        m.derivatives.push(crate::ir::Derivative {
+            state: VarId(1),
+            value: Expr::If(b(cont.clone()), b(Expr::Real(1.0)), b(Expr::Real(0.0))),
+        });
+        let branch = |condition| crate::ir::WhenBranch {
+            condition,
+            assignments: Vec::new(),
+        };
+        m.whens.push(crate::ir::When {
+            branches: vec![branch(lt.clone()), branch(gt.clone())],
+        });
+        m.whens.push(crate::ir::When {
+            branches: vec![
+                branch(Expr::Binary(
+                    BinaryOp::And,
+                    b(Expr::Not(b(neg.clone()))),
+                    b(cont.clone()),
+                )),
+                // `y < 4` with both polarities: never quiet.
+                branch(Expr::Binary(
+                    BinaryOp::Or,
+                    b(both.clone()),
+                    b(Expr::Not(b(both.clone()))),
+                )),
+            ],
+        });
+        let mut rels = Vec::new();
+        for e in [&m.derivatives[0].value].into_iter().chain(
+            m.whens
+                .iter()
+                .flat_map(|w| w.branches.iter().map(|b| &b.condition)),
+        ) {
+            collect_relations(e, &mut rels);
+        }
+        let quiet = quiet_changes(&m, &rels);
+        let of = |e: &Expr| match e {
+            Expr::Compare(op, l, r) => {
+                let k = rels
+                    .iter()
+                    .position(|q| q.op == *op && q.lhs == **l && q.rhs == **r)
+                    .unwrap();
+                quiet[k]
+            }
+            _ => unreachable!(),
+        };
+        assert_eq!(of(&lt), QUIET_FALL);
+        assert_eq!(of(&gt), QUIET_FALL);
+        assert_eq!(of(&neg), QUIET_RISE);
+        assert_eq!(of(&both), 0);
+        assert_eq!(of(&cont), 0);
     }
 
     #[test]

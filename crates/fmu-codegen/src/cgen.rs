@@ -1,6 +1,7 @@
 //! Generation of `model.c`: the model's equations as straight-line C against
 //! the interface in `c/fmu_runtime.h`.
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
 
 use crate::analysis::{Analysis, Start, Ty, Value};
@@ -61,9 +62,74 @@ fn comment(s: &str) -> String {
 struct Gen<'a> {
     model: &'a Model,
     an: &'a Analysis,
+    /// Parameter-only subexpressions of continuous-time code, by their C
+    /// text: computed once in `fmu_model_initial` into `CP[i]` instead of at
+    /// every right-hand side evaluation (parameters cannot change after
+    /// initialisation; the same operations give the same bits).
+    hoisted: HashMap<String, usize>,
 }
 
 impl Gen<'_> {
+    /// `e` reads only literals and parameters, through arithmetic and
+    /// smooth functions (no relations, kinks, `if`, `time` or `pre`).
+    fn parameter_only(&self, e: &Expr) -> bool {
+        match e {
+            Expr::Real(_) | Expr::Boolean(_) => true,
+            Expr::Var(v) => self.model.variables[v.0].kind == VarKind::Parameter,
+            Expr::Neg(a) => self.parameter_only(a),
+            Expr::Binary(op, a, b) => {
+                !matches!(op, BinaryOp::And | BinaryOp::Or)
+                    && self.parameter_only(a)
+                    && self.parameter_only(b)
+            }
+            Expr::Call(f, args) => {
+                !matches!(f, Function::Min | Function::Max | Function::Abs)
+                    && args.iter().all(|a| self.parameter_only(a))
+            }
+            _ => false,
+        }
+    }
+
+    /// C text of `e` if it is worth computing once: a parameter-only
+    /// arithmetic expression or function call of type Real.
+    fn hoistable(&self, e: &Expr) -> Option<String> {
+        let compound = match e {
+            Expr::Binary(..) | Expr::Call(..) => true,
+            Expr::Neg(a) => matches!(**a, Expr::Binary(..) | Expr::Call(..)),
+            _ => false,
+        };
+        if !compound || !self.parameter_only(e) {
+            return None;
+        }
+        match self.expr(e, Ctx::Direct) {
+            (s, Ty::Real) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// Record the maximal hoistable subexpressions of continuous-time `e`.
+    fn collect_hoisted(&mut self, e: &Expr) {
+        if let Some(s) = self.hoistable(e) {
+            let next = self.hoisted.len();
+            self.hoisted.entry(s).or_insert(next);
+            return;
+        }
+        match e {
+            Expr::Real(_) | Expr::Boolean(_) | Expr::Time | Expr::Var(_) | Expr::Pre(_) => {}
+            Expr::Neg(a) | Expr::Not(a) => self.collect_hoisted(a),
+            Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
+                self.collect_hoisted(a);
+                self.collect_hoisted(b);
+            }
+            Expr::Call(_, args) => args.iter().for_each(|a| self.collect_hoisted(a)),
+            Expr::If(c, a, b) => {
+                self.collect_hoisted(c);
+                self.collect_hoisted(a);
+                self.collect_hoisted(b);
+            }
+        }
+    }
+
     fn ty(&self, v: VarId) -> Ty {
         self.model.variables[v.0].ty.into()
     }
@@ -90,6 +156,11 @@ impl Gen<'_> {
     }
 
     fn expr(&self, e: &Expr, ctx: Ctx) -> (String, Ty) {
+        if ctx == Ctx::Continuous && !self.hoisted.is_empty() {
+            if let Some(i) = self.hoistable(e).and_then(|s| self.hoisted.get(&s)) {
+                return (format!("CP[{i}]"), Ty::Real);
+            }
+        }
         match e {
             Expr::Real(x) => (c_double(*x), Ty::Real),
             Expr::Boolean(b) => ((if *b { "1" } else { "0" }).to_string(), Ty::Boolean),
@@ -228,8 +299,10 @@ const PROLOGUE: &str = "    double *R = m->r;
     const int *PB = m->pre_b;
     const int *PI = m->pre_i;
     const int *REL = m->rel;
+    const double *CP = m->cp;
+    double *DX = m->dx;
     const double T = m->time;
-    (void)R; (void)B; (void)I; (void)PR; (void)PB; (void)PI; (void)REL; (void)T;
+    (void)R; (void)B; (void)I; (void)PR; (void)PB; (void)PI; (void)REL; (void)CP; (void)DX; (void)T;
 ";
 
 fn table<T: std::fmt::Display>(out: &mut String, ty: &str, name: &str, items: &[T]) -> String {
@@ -247,7 +320,30 @@ fn table<T: std::fmt::Display>(out: &mut String, ty: &str, name: &str, items: &[
 
 /// Generate `model.c` (with [`GUID_PLACEHOLDER`] for the GUID).
 pub(crate) fn model_c(model: &Model, an: &Analysis) -> String {
-    let g = Gen { model, an };
+    let mut g = Gen {
+        model,
+        an,
+        hoisted: HashMap::new(),
+    };
+    for e in model
+        .assignments
+        .iter()
+        .map(|a| &a.value)
+        .chain(model.derivatives.iter().map(|d| &d.value))
+        .chain(an.relations.iter().flat_map(|r| [&r.lhs, &r.rhs]))
+        .chain(
+            model
+                .whens
+                .iter()
+                .flat_map(|w| w.branches.iter().map(|b| &b.condition)),
+        )
+    {
+        g.collect_hoisted(e);
+    }
+    let mut hoisted: Vec<(usize, String)> =
+        g.hoisted.iter().map(|(s, &i)| (i, s.clone())).collect();
+    hoisted.sort();
+    let g = g;
     let vars = &model.variables;
     let mut o = String::new();
     let _ = writeln!(
@@ -296,16 +392,18 @@ pub(crate) fn model_c(model: &Model, an: &Analysis) -> String {
     let t_disc_real = table(&mut o, "int", "disc_real", &disc_real);
     let t_disc_bool = table(&mut o, "int", "disc_bool", &disc_bool);
     let t_disc_int = table(&mut o, "int", "disc_int", &disc_int);
+    let t_rel_quiet = table(&mut o, "unsigned char", "rel_quiet", &an.quiet);
     let n_cond: usize = model.whens.iter().map(|w| w.branches.len()).sum();
     let _ = writeln!(
         o,
-        "\nFMU_INTERNAL const ModelInfo fmu_model_info = {{\n    {}, {},\n    {}, {}, {},\n    {n_states}, {}, {n_cond},\n    {}, {}, {},\n    {t_real_set}, {t_bool_set}, {t_int_set},\n    {t_real_names}, {t_bool_names}, {t_int_names},\n    {t_disc_real}, {t_disc_bool}, {t_disc_int}\n}};\n",
+        "\nFMU_INTERNAL const ModelInfo fmu_model_info = {{\n    {}, {},\n    {}, {}, {},\n    {n_states}, {}, {n_cond}, {},\n    {}, {}, {},\n    {t_real_set}, {t_bool_set}, {t_int_set},\n    {t_real_names}, {t_bool_names}, {t_int_names},\n    {t_disc_real}, {t_disc_bool}, {t_disc_int},\n    {t_rel_quiet}\n}};\n",
         c_string(GUID_PLACEHOLDER),
         c_string(&model.identifier),
         an.n_real,
         an.n_bool,
         an.n_int,
         an.relations.len(),
+        hoisted.len(),
         disc_real.len(),
         disc_bool.len(),
         disc_int.len(),
@@ -340,6 +438,9 @@ pub(crate) fn model_c(model: &Model, an: &Analysis) -> String {
             g.assign(&mut o, "    ", *p, e, Ctx::Direct);
         }
     }
+    for (i, text) in &hoisted {
+        let _ = writeln!(o, "    m->cp[{i}] = {text};");
+    }
     for (i, v) in vars.iter().enumerate() {
         if v.kind != VarKind::Parameter && an.start[i] == Start::Calculated {
             if let Some(e) = &v.start {
@@ -359,8 +460,7 @@ pub(crate) fn model_c(model: &Model, an: &Analysis) -> String {
         let d = &model.derivatives[an.derivative_of_state[j]];
         let _ = writeln!(
             o,
-            "    R[{}] = {}; /* der({}) */",
-            an.der_vr(j),
+            "    DX[{j}] = {}; /* der({}) */",
             g.real(&d.value, Ctx::Continuous),
             comment(&vars[s.0].name)
         );
@@ -372,7 +472,7 @@ pub(crate) fn model_c(model: &Model, an: &Analysis) -> String {
         "FMU_INTERNAL void fmu_model_relations(const ModelData *m, double *g, int *now) {\n",
     );
     o.push_str(
-        "    const double *R = m->r;\n    const int *B = m->b;\n    const int *I = m->i;\n    const double *PR = m->pre_r;\n    const int *PB = m->pre_b;\n    const int *PI = m->pre_i;\n    const int *REL = m->rel;\n    const double T = m->time;\n    (void)R; (void)B; (void)I; (void)PR; (void)PB; (void)PI; (void)REL; (void)T; (void)g; (void)now;\n",
+        "    const double *R = m->r;\n    const int *B = m->b;\n    const int *I = m->i;\n    const double *PR = m->pre_r;\n    const int *PB = m->pre_b;\n    const int *PI = m->pre_i;\n    const int *REL = m->rel;\n    const double *CP = m->cp;\n    const double T = m->time;\n    (void)R; (void)B; (void)I; (void)PR; (void)PB; (void)PI; (void)REL; (void)CP; (void)T; (void)g; (void)now;\n",
     );
     for (k, r) in an.relations.iter().enumerate() {
         let (l, rr) = g.operands(&r.lhs, &r.rhs, Ctx::Continuous);

@@ -62,6 +62,22 @@
 //! initialisation. With debug logging on for `logEvents`, every discrete
 //! variable that changed at an event is logged as
 //! `event at t=%.17g: <name> = <value>` (`true`/`false` for Booleans).
+//! A change that cannot matter is not an
+//! event: a relation read by no continuous-time equation and occurring in
+//! `when` conditions only with one polarity (e.g. `when x < a then`, whose
+//! relation falls again just after the event it caused) can make no condition
+//! rise by changing in the other direction; such a change is taken over at
+//! the end of the accepted step (with the conditions' edge memory) instead of
+//! being located and restarting the integrator.
+//!
+//! # Evaluation cost
+//!
+//! Parameter-only subexpressions of continuous-time code (e.g. the `R*C + R*u*range`
+//! of a derivative) are computed once by `fmu_model_initial` (parameters
+//! cannot change after initialisation) with the same operations, so the
+//! results are bit-identical. The solver writes stage states into the
+//! model's variables and the model writes derivatives into the solver's
+//! stage vectors directly.
 //!
 //! # Determinism
 //!
@@ -122,7 +138,7 @@ impl CodegenError {
 pub struct BuildOptions {
     /// C compiler command; `None` means `$CC`, or `cc` if that is unset.
     pub cc: Option<String>,
-    /// Optimisation flag passed to the compiler.
+    /// Optimisation flag passed to the compiler (default `-O3`).
     pub opt_level: String,
     /// `generationTool` attribute of the model description.
     pub generation_tool: String,
@@ -135,7 +151,9 @@ impl Default for BuildOptions {
     fn default() -> Self {
         BuildOptions {
             cc: None,
-            opt_level: "-O2".to_string(),
+            // -O3 vectorises the solver's element-wise loops (SSE2, part of
+            // every x86-64); without -ffast-math that changes no result bit.
+            opt_level: "-O3".to_string(),
             generation_tool: format!("tclrl fmu-codegen {}", env!("CARGO_PKG_VERSION")),
             fixed_timestamp: true,
         }
