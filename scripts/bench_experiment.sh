@@ -25,16 +25,8 @@ while [ $# -gt 0 ]; do
     esac
 done
 
-tclrl=target/release/tclrl
-if [ "$build" = 1 ]; then
-    echo "== cargo build --release -p tclrl" >&2
-    cargo build --release -p tclrl >&2
-elif [ ! -x "$tclrl" ]; then
-    echo "--no-build: $tclrl does not exist" >&2; exit 2
-fi
-echo "== export fmus/Feeder.fmu" >&2
-mkdir -p fmus results/bench
-"$tclrl" export modelica/TCLGrid.mo --model TCLGrid.Feeder -o fmus/Feeder.fmu >&2
+. scripts/bench/prepare_tclrl.sh
+mkdir -p results/bench
 
 work=results/bench/experiment_runs
 mkdir -p "$work"

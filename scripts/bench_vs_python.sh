@@ -37,17 +37,7 @@ while [ $# -gt 0 ]; do
     esac
 done
 
-tclrl=target/release/tclrl
-if [ "$build" = 1 ]; then
-    echo "== cargo build --release -p tclrl" >&2
-    cargo build --release -p tclrl >&2
-elif [ ! -x "$tclrl" ]; then
-    echo "--no-build: $tclrl does not exist" >&2; exit 2
-fi
-
-echo "== export fmus/Feeder.fmu" >&2
-mkdir -p fmus
-"$tclrl" export modelica/TCLGrid.mo --model TCLGrid.Feeder -o fmus/Feeder.fmu >&2
+. scripts/bench/prepare_tclrl.sh
 
 echo "== cc -O2 scripts/bench/c_loop.c" >&2
 mkdir -p target/bench

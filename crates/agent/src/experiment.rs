@@ -476,6 +476,55 @@ fn mses(eps: &[Episode]) -> Vec<f64> {
     eps.iter().map(|e| e.mse).collect()
 }
 
+/// Every gain of `ks` on the same `episodes` selection seeds, ranked by
+/// median MSE; the episodes are appended to `records` under `phase`.
+struct ConstantSelection {
+    seeds: Vec<u64>,
+    /// Episodes per k, in the order of `ks`.
+    grid: Vec<Vec<Episode>>,
+    per_k: Vec<KStats>,
+    best_k: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn select_constant_k(
+    pool: &rayon::ThreadPool,
+    ctx: &RunContext,
+    env: &EnvConfig,
+    ks: &[f64],
+    master_seed: u64,
+    episodes: usize,
+    phase: &str,
+    records: &mut Vec<EpisodeRecord>,
+) -> Result<ConstantSelection, AgentError> {
+    let seeds: Vec<u64> = (0..episodes)
+        .map(|e| constant_seed(master_seed, "select", e))
+        .collect();
+    let grid = constant_grid(pool, ctx, env, ks, &seeds)?;
+    let per_k: Vec<KStats> = ks
+        .iter()
+        .zip(&grid)
+        .map(|(&k, eps)| KStats {
+            k,
+            stats: Stats::of(&mses(eps)),
+        })
+        .collect();
+    for (&k, eps) in ks.iter().zip(&grid) {
+        records.extend(
+            eps.iter()
+                .enumerate()
+                .map(|(e, ep)| ep.record(0, phase, e, Some(k))),
+        );
+    }
+    let best_k = best_by_median(&per_k);
+    Ok(ConstantSelection {
+        seeds,
+        grid,
+        per_k,
+        best_k,
+    })
+}
+
 fn best_by_median(per_k: &[KStats]) -> f64 {
     per_k
         .iter()
@@ -543,27 +592,13 @@ fn sweep_inner(
     } else {
         "sweep"
     };
-    let seeds: Vec<u64> = (0..episodes)
-        .map(|e| constant_seed(seed, "select", e))
-        .collect();
-    let grid = constant_grid(&pool, ctx, env, ks, &seeds)?;
-    let per_k: Vec<KStats> = ks
-        .iter()
-        .zip(&grid)
-        .map(|(&k, eps)| KStats {
-            k,
-            stats: Stats::of(&mses(eps)),
-        })
-        .collect();
-    let best_k = best_by_median(&per_k);
     let mut records: Vec<EpisodeRecord> = Vec::new();
-    for (&k, eps) in ks.iter().zip(&grid) {
-        records.extend(
-            eps.iter()
-                .enumerate()
-                .map(|(e, ep)| ep.record(0, phase, e, Some(k))),
-        );
-    }
+    let ConstantSelection {
+        seeds,
+        grid,
+        per_k,
+        best_k,
+    } = select_constant_k(&pool, ctx, env, ks, seed, episodes, phase, &mut records)?;
     let mut evaluation = None;
     let mut eval_eps = Vec::new();
     if evaluate_episodes > 0 {
@@ -704,26 +739,21 @@ fn reference_run(
     let mut competing_trajectory = Vec::new();
     if cfg.competing.enabled || needs_ca {
         let ks = &cfg.competing.ks;
-        let sseeds: Vec<u64> = (0..cfg.competing.select_episodes)
-            .map(|e| constant_seed(cfg.seed, "select", e))
-            .collect();
-        let grid = constant_grid(pool, ctx, &cfg.env, ks, &sseeds)?;
-        let per_k: Vec<KStats> = ks
-            .iter()
-            .zip(&grid)
-            .map(|(&k, eps)| KStats {
-                k,
-                stats: Stats::of(&mses(eps)),
-            })
-            .collect();
-        let best_k = best_by_median(&per_k);
-        for (&k, eps) in ks.iter().zip(&grid) {
-            records.extend(
-                eps.iter()
-                    .enumerate()
-                    .map(|(e, ep)| ep.record(0, "select", e, Some(k))),
-            );
-        }
+        let ConstantSelection {
+            seeds: sseeds,
+            per_k,
+            best_k,
+            ..
+        } = select_constant_k(
+            pool,
+            ctx,
+            &cfg.env,
+            ks,
+            cfg.seed,
+            cfg.competing.select_episodes,
+            "select",
+            &mut records,
+        )?;
         if needs_ca {
             let trajs = par_tasks(pool, ctx.factory, sseeds.len(), |b, i| {
                 constant_episode(b, &cfg.env, best_k, sseeds[i], true)
