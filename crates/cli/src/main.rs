@@ -133,7 +133,9 @@ mod tests {
     #[test]
     fn error_chain_leaves_out_causes_already_in_the_message() {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
-        let e = anyhow::Error::new(io).context("reading x.csv: no such file").context("simulating");
+        let e = anyhow::Error::new(io)
+            .context("reading x.csv: no such file")
+            .context("simulating");
         assert_eq!(error_chain(&e), "simulating: reading x.csv: no such file");
     }
 }
