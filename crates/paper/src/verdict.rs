@@ -235,7 +235,8 @@ pub fn verdicts(s: &ReproduceSummary) -> Vec<Verdict> {
             main.ql_test_mse.len(),
             s.skip_transition.ql_test_mse.len()
         ),
-        holds: o_skip == 0 || o_skip < o_main,
+        // The paper: "no more outliers"; fewer is not the same claim.
+        holds: o_skip == 0,
     });
 
     // 9. Generalisation.
