@@ -185,3 +185,65 @@ fn export_rejects_arrays_of_components_naming_the_line() {
     assert!(err.contains(":7") && err.contains("array"), "{err}");
     assert!(!dir.path().join("Bad.fmu").exists());
 }
+
+/// An FMU from "another tool": the importer's hand-written C fixture
+/// (compiled here with the system C compiler, packaged with its committed
+/// modelDescription.xml), stepped by `tclrl fmu simulate` with parameters
+/// set on the command line; its RK4 solution must match
+/// y = gain * x0 * exp(-k t).
+#[test]
+fn fmu_simulate_steps_a_hand_written_fixture_fmu_to_its_known_solution() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures = common::root().join("crates/fmi2/tests/fixtures");
+    let so = dir.path().join("first_order.so");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let status = std::process::Command::new(cc)
+        .args(["-O2", "-shared", "-fPIC", "-o"])
+        .arg(&so)
+        .arg(fixtures.join("first_order.c"))
+        .arg("-lm")
+        .status()
+        .expect("running the C compiler");
+    assert!(status.success());
+    let fmu = dir.path().join("first_order.fmu");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&fmu).unwrap());
+    let opts = zip::write::SimpleFileOptions::default();
+    zip.start_file("modelDescription.xml", opts).unwrap();
+    std::io::copy(
+        &mut std::fs::File::open(fixtures.join("first_order.xml")).unwrap(),
+        &mut zip,
+    )
+    .unwrap();
+    zip.start_file("binaries/linux64/first_order.so", opts)
+        .unwrap();
+    std::io::copy(&mut std::fs::File::open(&so).unwrap(), &mut zip).unwrap();
+    zip.finish().unwrap();
+
+    let out = dir.path().join("y.csv");
+    tclrl_ok(&[
+        "fmu",
+        "simulate",
+        fmu.to_str().unwrap(),
+        "--stop",
+        "5",
+        "--step",
+        "0.1",
+        "--set",
+        "k=0.7",
+        "--set",
+        "x0=2",
+        "--set",
+        "gain=3",
+        "--output",
+        "y,steps",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let (t, y) = (column(&out, "time"), column(&out, "y"));
+    assert_eq!(t.len(), 51);
+    for (t, y) in t.iter().zip(&y) {
+        let exact = 3.0 * 2.0 * (-0.7 * t).exp();
+        assert!((y - exact).abs() < 1e-9, "t = {t}: y = {y}, exact {exact}");
+    }
+    assert_eq!(column(&out, "steps").last(), Some(&50.0));
+}
