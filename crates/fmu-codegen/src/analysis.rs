@@ -518,23 +518,9 @@ fn order_parameter(
 }
 
 pub(crate) fn collect_vars(e: &Expr, out: &mut BTreeSet<VarId>) {
-    match e {
-        Expr::Var(v) | Expr::Pre(v) => {
-            out.insert(*v);
-        }
-        Expr::Real(_) | Expr::Boolean(_) | Expr::Time => {}
-        Expr::Neg(a) | Expr::Not(a) => collect_vars(a, out),
-        Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
-            collect_vars(a, out);
-            collect_vars(b, out);
-        }
-        Expr::Call(_, args) => args.iter().for_each(|a| collect_vars(a, out)),
-        Expr::If(c, a, b) => {
-            collect_vars(c, out);
-            collect_vars(a, out);
-            collect_vars(b, out);
-        }
-    }
+    e.for_each_var(&mut |v| {
+        out.insert(v);
+    });
 }
 
 /// Relations in evaluation order (inner relations first), deduplicated.

@@ -131,6 +131,29 @@ pub enum Expr {
     Pre(VarId),
 }
 
+impl Expr {
+    /// Calls `f` on every variable the expression reads (`pre(v)` included),
+    /// in tree order, once per occurrence: the dependency walk every pass
+    /// over the IR needs.
+    pub fn for_each_var(&self, f: &mut impl FnMut(VarId)) {
+        match self {
+            Expr::Var(v) | Expr::Pre(v) => f(*v),
+            Expr::Real(_) | Expr::Boolean(_) | Expr::Time => {}
+            Expr::Neg(a) | Expr::Not(a) => a.for_each_var(f),
+            Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
+                a.for_each_var(f);
+                b.for_each_var(f);
+            }
+            Expr::Call(_, args) => args.iter().for_each(|a| a.for_each_var(f)),
+            Expr::If(c, a, b) => {
+                c.for_each_var(f);
+                a.for_each_var(f);
+                b.for_each_var(f);
+            }
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BinaryOp {
     Add,

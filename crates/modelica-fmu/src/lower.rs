@@ -609,7 +609,7 @@ impl<'a> Lowerer<'a> {
         let line = comp.location.start_line;
         let value = self.expr(&comp.start)?;
         let mut bad = None;
-        visit_vars(&value, &mut |id| {
+        value.for_each_var(&mut |id| {
             if self.variables[id.0].kind != VarKind::Parameter && bad.is_none() {
                 bad = Some(id);
             }
@@ -624,25 +624,6 @@ impl<'a> Lowerer<'a> {
             ));
         }
         Ok(Some(value))
-    }
-}
-
-/// Calls `f` on every variable an expression reads (including `pre(v)`).
-pub(crate) fn visit_vars(e: &Expr, f: &mut impl FnMut(VarId)) {
-    match e {
-        Expr::Var(id) | Expr::Pre(id) => f(*id),
-        Expr::Real(_) | Expr::Boolean(_) | Expr::Time => {}
-        Expr::Neg(a) | Expr::Not(a) => visit_vars(a, f),
-        Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
-            visit_vars(a, f);
-            visit_vars(b, f);
-        }
-        Expr::Call(_, args) => args.iter().for_each(|a| visit_vars(a, f)),
-        Expr::If(c, a, b) => {
-            visit_vars(c, f);
-            visit_vars(a, f);
-            visit_vars(b, f);
-        }
     }
 }
 
@@ -876,7 +857,7 @@ pub(crate) fn names(variables: &[Variable], ids: impl IntoIterator<Item = VarId>
 /// Set of the algebraic unknowns an expression reads.
 pub(crate) fn algebraic_reads(variables: &[Variable], e: &Expr) -> HashSet<VarId> {
     let mut out = HashSet::new();
-    visit_vars(e, &mut |id| {
+    e.for_each_var(&mut |id| {
         if variables[id.0].kind == VarKind::Algebraic {
             out.insert(id);
         }

@@ -193,21 +193,7 @@ fn loading_twice_gives_the_same_model() {
 }
 
 fn collect_vars(e: &Expr, out: &mut Vec<VarId>) {
-    match e {
-        Expr::Var(v) | Expr::Pre(v) => out.push(*v),
-        Expr::Real(_) | Expr::Boolean(_) | Expr::Time => {}
-        Expr::Neg(a) | Expr::Not(a) => collect_vars(a, out),
-        Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
-            collect_vars(a, out);
-            collect_vars(b, out);
-        }
-        Expr::Call(_, args) => args.iter().for_each(|a| collect_vars(a, out)),
-        Expr::If(c, a, b) => {
-            collect_vars(c, out);
-            collect_vars(a, out);
-            collect_vars(b, out);
-        }
-    }
+    e.for_each_var(&mut |v| out.push(v));
 }
 
 #[test]
