@@ -273,6 +273,13 @@ def table(res):
                          f"{ratio(gw, w['best']):18.1f}x {ratio(gc, c['best']):6.1f}x")
         lines.append(f"  targets: tclrl fmu >= 5x fmugym (measured {ratio(gw, e['tclrl_fmu']['wall']['best']):.1f}x), "
                      f"native >= 50x fmugym (measured {ratio(gw, e['tclrl_native']['wall']['best']):.1f}x)")
+        # Rounds interleave the tools, so round i of each tool saw about the
+        # same load: the ratio within a round is a second estimate, less
+        # sensitive to which tool happened to get the one quiet round.
+        for k, label in (("tclrl_fmu", "fmu"), ("tclrl_native", "native")):
+            paired = [ratio(g, t) for g, t in zip(e["fmugym"]["cpu"]["all"], e[k]["cpu"]["all"])]
+            lines.append(f"  paired per-round ratios fmugym/tclrl {label} (CPU): median "
+                         f"{statistics.median(paired):.1f}x, range {min(paired):.1f}x-{max(paired):.1f}x")
     if "steps" in res:
         s = res["steps"]
         lines += ["", f"b. Per step (1 s, k = 2, 3 outputs read), {s['steps']} steps, best of {s['rounds']} "
