@@ -16,7 +16,9 @@ fn bench(c: &mut Criterion) {
         factory: &feeder,
         threads: 2,
         out_dir: None,
-        resume: false,
+        simulator: agent::SimulatorIdentity::new("native-feeder"),
+        mode: agent::Mode::Fresh,
+        force: false,
         progress: &NoProgress,
     };
     let mut ql_only = TrainConfig::default();

@@ -46,7 +46,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             factory: &factory,
             threads,
             out_dir: dir.as_deref(),
-            resume: false,
+            simulator: agent::SimulatorIdentity::new("example"),
+            mode: agent::Mode::Overwrite,
+            force: false,
             progress: &NoProgress,
         };
         let t = Instant::now();

@@ -339,6 +339,19 @@ impl Compiled {
     pub fn n_steps(&self) -> usize {
         self.n_steps
     }
+    /// Steps of the warm-up from 0 to `time.start`.
+    pub fn warmup_steps(&self) -> usize {
+        if self.start > 0.0 {
+            let n = self.start / self.step;
+            if n.is_finite() {
+                (n - 1e-9).ceil().max(0.0) as usize
+            } else {
+                usize::MAX
+            }
+        } else {
+            0
+        }
+    }
     /// Names of the variables read at every step (buffer slots 1..).
     pub fn read_names(&self) -> &[String] {
         &self.read_names

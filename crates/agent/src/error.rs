@@ -29,9 +29,13 @@ pub enum AgentError {
     /// Serialising or parsing an output file failed.
     #[error("{path}: {message}")]
     Format { path: String, message: String },
-    /// `resume` found results from a different configuration.
-    #[error("cannot resume in {dir}: {reason}")]
-    ResumeMismatch { dir: String, reason: String },
+    /// The output directory cannot take this run (another run's, busy,
+    /// not a run directory, a resume of something else).
+    #[error(transparent)]
+    RunDir(#[from] run_dir::RunDirError),
+    /// The run's size is beyond the limits (see `experiment::size`).
+    #[error("{0}")]
+    TooLarge(String),
     /// The worker pool could not be built.
     #[error("thread pool: {0}")]
     ThreadPool(String),

@@ -162,6 +162,58 @@ impl EnvConfig {
                 return bad("env.rpl step_down needs high != low (use constant)".into());
             }
         }
+        if let Some(l) = levels.iter().find(|l| **l < 0.0) {
+            return bad(format!(
+                "env.rpl: a reference power cannot be negative, got {l} p.u. (levels {levels:?})"
+            ));
+        }
+        self.validate_physics()
+    }
+
+    /// The feeder's parameters as this config sets them must make physical
+    /// sense: `R`, `C`, `g0` > 0, a dead band with `theta_min < theta_max`,
+    /// `u` in [0, 1], `range >= 0`, `T_v > 0`, `0 < v_min <= v_max` (the
+    /// native model's own checks, [`tcl_model::FeederParams::validate`],
+    /// plus those it leaves to the user). Checked for both backends, before
+    /// anything runs.
+    fn validate_physics(&self) -> Result<(), AgentError> {
+        let mut p = tcl_model::FeederParams::default();
+        let rpl = self.rpl_parameters();
+        let user = self.parameters.iter().map(|(k, v)| (k.as_str(), *v));
+        for (name, value) in rpl.iter().copied().chain(user) {
+            if let Err(e) = p.set(name, value) {
+                // Names the feeder does not know are the simulator's to
+                // report (with suggestions); only values matter here.
+                if !matches!(e, tcl_model::BackendError::UnknownParameter { .. }) {
+                    return Err(AgentError::InvalidConfig(format!(
+                        "env.parameters.{name}: {e}"
+                    )));
+                }
+            }
+        }
+        let physics = |e: tcl_model::BackendError| {
+            AgentError::InvalidConfig(format!(
+                "env: the feeder's parameters make no physical sense: {e}"
+            ))
+        };
+        p.validate().map_err(physics)?;
+        for (i, t) in p.tcls.iter().enumerate() {
+            let check = |name: &str, value: f64, ok: bool, need: &str| {
+                if ok {
+                    Ok(())
+                } else {
+                    Err(physics(tcl_model::BackendError::InvalidValue {
+                        name: format!("tcl{}.{name}", i + 1),
+                        value,
+                        reason: need.to_string(),
+                    }))
+                }
+            };
+            check("C", t.C, t.C > 0.0, "must be > 0")?;
+            check("g0", t.g0, t.g0 > 0.0, "must be > 0")?;
+            check("u", t.u, (0.0..=1.0).contains(&t.u), "must be in [0, 1]")?;
+            check("range", t.range, t.range >= 0.0, "must be >= 0")?;
+        }
         Ok(())
     }
 
@@ -282,5 +334,65 @@ mod tests {
         assert_eq!(det.parameters["tcl*.theta_a"], ParamValue::Number(30.0));
         assert_eq!(det.parameters["t_ref_step"], ParamValue::Number(100.0));
         assert_eq!(det.observation[0].levels, Some(vec![1.4, 1.1]));
+    }
+
+    fn refused(cfg: EnvConfig) -> String {
+        cfg.validate().unwrap_err().to_string()
+    }
+
+    #[test]
+    fn settings_without_physical_sense_are_refused() {
+        let with = |name: &str, value: f64| EnvConfig {
+            parameters: BTreeMap::from([(name.to_string(), value)]),
+            ..EnvConfig::default()
+        };
+        let e = refused(EnvConfig {
+            rpl: RplProfile::Constant { height: -5.0 },
+            ..EnvConfig::default()
+        });
+        assert!(e.contains("cannot be negative") && e.contains("-5"), "{e}");
+        let e = refused(EnvConfig {
+            rpl: RplProfile::StepDown {
+                high: 1.4,
+                low: -1.0,
+            },
+            ..EnvConfig::default()
+        });
+        assert!(e.contains("cannot be negative"), "{e}");
+        let e = refused(with("C", -2.0));
+        assert!(e.contains("tcl1.C") && e.contains("-2"), "{e}");
+        let e = refused(with("tcl7.C", 0.0));
+        assert!(e.contains("tcl7.C"), "{e}");
+        let e = refused(with("theta_min", 21.0));
+        assert!(e.contains("theta_max") && e.contains("theta_min"), "{e}");
+        let e = refused(EnvConfig {
+            parameters: BTreeMap::from([
+                ("tcl2.theta_min".to_string(), 22.0),
+                ("tcl2.theta_max".to_string(), 21.0),
+            ]),
+            ..EnvConfig::default()
+        });
+        assert!(e.contains("tcl2.theta_max"), "{e}");
+        for (name, value) in [
+            ("R", 0.0),
+            ("R", -200.0),
+            ("g0", 0.0),
+            ("g0", -0.1),
+            ("u", 1.5),
+            ("T_v", 0.0),
+        ] {
+            let e = refused(with(name, value));
+            assert!(e.contains(name), "{name} = {value}: {e}");
+        }
+        let e = refused(EnvConfig {
+            dt: -1.0,
+            ..EnvConfig::default()
+        });
+        assert!(e.contains("env.dt"), "{e}");
+        // Sensible changes still pass, names the feeder does not know are
+        // left to the simulator.
+        with("theta_a", 30.0).validate().unwrap();
+        with("tcl3.C", 2.5).validate().unwrap();
+        with("not_a_parameter", 1.0).validate().unwrap();
     }
 }

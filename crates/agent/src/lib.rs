@@ -97,5 +97,6 @@ pub use experiment::{
 pub use feeder::{EnvConfig, InitMode, RplProfile, Termination};
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};
+pub use run_dir::{Mode, SimulatorIdentity};
 pub use spec::EnvSpec;
 pub use stats::Stats;

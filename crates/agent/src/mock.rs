@@ -24,6 +24,9 @@ pub struct ToySim {
     pub initializations: usize,
     /// Terminate itself when the time reaches this.
     pub terminate_at: Option<f64>,
+    /// Steps left (shared by every instance of a factory) until one step
+    /// fails with a simulation error, as a crashing model would.
+    pub fail_countdown: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
 }
 
 // Variable ids: 0 k_in, 1 P_total, 2 P_ref, 3 v, 4 P_ref_height,
@@ -75,6 +78,7 @@ impl Default for ToySim {
             },
             initializations: 0,
             terminate_at: None,
+            fail_countdown: None,
         }
     }
 }
@@ -141,6 +145,21 @@ impl Simulator for ToySim {
         Ok(())
     }
     fn step(&mut self, h: f64) -> Result<StepOutcome, SimError> {
+        if let Some(c) = &self.fail_countdown {
+            use std::sync::atomic::Ordering;
+            let before = c
+                .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| {
+                    Some(n.saturating_sub(1))
+                })
+                .unwrap_or(0);
+            if before == 1 {
+                return Err(SimError::Simulation {
+                    time: self.t,
+                    message: "the toy model failed on purpose".into(),
+                    source: None,
+                });
+            }
+        }
         let n = (h / 0.1).round().max(1.0) as usize;
         let dt = h / n as f64;
         for _ in 0..n {

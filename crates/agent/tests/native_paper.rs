@@ -18,7 +18,9 @@ fn ctx(out_dir: Option<&Path>) -> RunContext<'_> {
         factory: &feeder,
         threads: 2,
         out_dir,
-        resume: false,
+        simulator: agent::SimulatorIdentity::new("native-feeder"),
+        mode: agent::Mode::Fresh,
+        force: false,
         progress: &NoProgress,
     }
 }

@@ -55,6 +55,16 @@ impl Model {
         }
     }
 
+    /// What this model is, for a run's fingerprint.
+    pub fn identity(&self) -> Result<agent::SimulatorIdentity> {
+        match self {
+            Model::Native => Ok(crate::experiments::native_identity()),
+            Model::Fmu { fmu, path } => {
+                crate::experiments::fmu_identity(path, fmu.model_description())
+            }
+        }
+    }
+
     pub fn variables(&self) -> VariableTable {
         match self {
             Model::Native => NativeFeeder::new(20).variables().clone(),

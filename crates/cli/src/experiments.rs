@@ -4,12 +4,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use agent::{NoProgress, Progress, RunContext, SimulatorFactory};
+use agent::{Progress, RunContext, SimulatorFactory};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use fmu_backend::FmuSimulator;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{de::DeserializeOwned, Serialize};
+use sha2::Digest;
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
 
@@ -42,9 +43,17 @@ pub struct ExperimentArgs {
     /// Output directory (default: results/<command>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Skip the repeats already finished in --out.
-    #[arg(long)]
+    /// Continue the run found in --out: every episode it finished is
+    /// reused (only if it is the very same run: configuration, seeds,
+    /// model and tclrl version; otherwise the differences are shown).
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Replace what --out holds (another run, or files not made by tclrl).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Run even when the run's size (steps, memory) looks absurd.
+    #[arg(long)]
+    pub force: bool,
     /// Any config field, as a dotted key and a TOML value:
     /// --set env.dt=5 --set env.init='"deterministic"' --set repeats=2
     #[arg(long = "set", value_parser = crate::parse_assignment)]
@@ -73,11 +82,62 @@ pub struct ReproduceArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Reuse finished training repeats in --out.
-    #[arg(long)]
+    /// Continue the reproduction found in --out, reusing every finished
+    /// episode (only of the very same reproduction).
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Replace what --out holds (another reproduction, or other files).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Run even when an experiment's size looks absurd.
+    #[arg(long)]
+    pub force: bool,
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// The run-directory mode of `--resume` / `--overwrite`.
+fn mode(resume: bool, overwrite: bool) -> agent::Mode {
+    match (resume, overwrite) {
+        (true, _) => agent::Mode::Resume,
+        (_, true) => agent::Mode::Overwrite,
+        _ => agent::Mode::Fresh,
+    }
+}
+
+/// The native feeder's identity in a run's fingerprint (the model is this
+/// workspace's `tcl-model`, of the workspace's version).
+pub fn native_identity() -> agent::SimulatorIdentity {
+    agent::SimulatorIdentity::new("native-feeder")
+        .with("crate", "tcl-model")
+        .with("version", env!("CARGO_PKG_VERSION"))
+}
+
+/// An FMU's identity in a run's fingerprint: its GUID, its model and the
+/// SHA-256 of the file.
+pub fn fmu_identity(path: &Path, md: &fmi2::ModelDescription) -> Result<agent::SimulatorIdentity> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let digest: String = sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    Ok(agent::SimulatorIdentity::new("fmu")
+        .with("guid", md.guid.clone())
+        .with("model", md.model_name.clone())
+        .with("sha256", digest))
+}
+
+/// Prints notes (what a resume reuses, a clamped thread count) when the
+/// progress bars are off.
+struct Quiet;
+
+impl Progress for Quiet {
+    fn start(&self, _label: &str, _total: u64) {}
+    fn inc(&self, _n: u64) {}
+    fn finish(&self) {}
+    fn note(&self, message: &str) {
+        eprintln!("note: {message}");
+    }
 }
 
 /// Progress bars with episodes/s and ETA.
@@ -119,16 +179,38 @@ impl Progress for Bars {
             bar.finish_and_clear();
         }
     }
+    fn note(&self, message: &str) {
+        match self.bar.lock().expect("progress lock").as_ref() {
+            Some(bar) => bar.suspend(|| eprintln!("note: {message}")),
+            None => eprintln!("note: {message}"),
+        }
+    }
 }
 
-/// One backend instance per worker: the native model, or an instance of the
-/// (shared, opened once) FMU.
-pub fn factory(kind: BackendKind, fmu: Option<fmi2::Fmu>) -> Box<SimulatorFactory> {
-    match (kind, fmu) {
-        (BackendKind::Fmu, Some(fmu)) => fmu_factory(fmu),
-        _ => Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
-            Ok(Box::new(NativeFeeder::new(20)))
-        }),
+/// The feeder's simulator on `kind` (one instance per worker: the native
+/// model, or an instance of the FMU, opened once) and its identity.
+pub fn feeder_model(
+    kind: BackendKind,
+    fmu_path: Option<&Path>,
+    quiet: bool,
+) -> Result<(Box<SimulatorFactory>, agent::SimulatorIdentity)> {
+    match kind {
+        BackendKind::Native => Ok((
+            Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
+                Ok(Box::new(NativeFeeder::new(20)))
+            }),
+            native_identity(),
+        )),
+        BackendKind::Fmu => {
+            let path = match fmu_path {
+                Some(p) => p.to_path_buf(),
+                None => crate::feeder::ensure_feeder_fmu(quiet)?,
+            };
+            let fmu = open_fmu(BackendKind::Fmu, Some(&path), quiet)?
+                .context("the FMU backend needs an FMU")?;
+            let identity = fmu_identity(&path, fmu.model_description())?;
+            Ok((fmu_factory(fmu), identity))
+        }
     }
 }
 
@@ -223,15 +305,16 @@ where
         .clone()
         .unwrap_or_else(|| Path::new("results").join(name));
     let backend = args.backend.unwrap_or(BackendKind::Native);
-    let fmu = open_fmu(backend, args.fmu.as_deref(), args.quiet)?;
-    let factory = factory(backend, fmu);
+    let (factory, simulator) = feeder_model(backend, args.fmu.as_deref(), args.quiet)?;
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
+        simulator,
         threads: args.threads,
         out_dir: Some(&out),
-        resume: args.resume,
-        progress: if args.quiet { &NoProgress } else { &bars },
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        progress: if args.quiet { &Quiet } else { &bars },
     };
     let summary = run(&cfg, &ctx).with_context(|| format!("{name} on the {backend} backend"))?;
     if !args.quiet {
@@ -284,14 +367,17 @@ fn run_env_experiment<S>(
         );
     }
     let described = model.describe();
+    let simulator = model.identity()?;
     let factory = model.into_factory();
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
+        simulator,
         threads: args.threads,
         out_dir: Some(&out),
-        resume: args.resume,
-        progress: if args.quiet { &NoProgress } else { &bars },
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        progress: if args.quiet { &Quiet } else { &bars },
     };
     let summary = run(&spec, &ctx)
         .with_context(|| format!("{name} of {} on {described}", env_path.display()))?;
@@ -420,8 +506,7 @@ fn length_report(s: &agent::TrainSummary) -> Option<String> {
 }
 
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
-    let fmu = open_fmu(args.backend, args.fmu.as_deref(), args.quiet)?;
-    let factory = factory(args.backend, fmu);
+    let (factory, simulator) = feeder_model(args.backend, args.fmu.as_deref(), args.quiet)?;
     let bars = Bars::new();
     let opts = paper::ReproduceOptions {
         quick: args.quick,
@@ -429,9 +514,11 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         threads: args.threads,
         out_dir: args.out.clone(),
         backend: args.backend.to_string(),
-        resume: args.resume,
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        simulator,
     };
-    let progress: &dyn Progress = if args.quiet { &NoProgress } else { &bars };
+    let progress: &dyn Progress = if args.quiet { &Quiet } else { &bars };
     let summary = paper::reproduce(&opts, factory.as_ref(), progress)
         .with_context(|| format!("reproducing the paper on the {} backend", args.backend))?;
     if !args.quiet {

@@ -18,7 +18,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         threads: 2,
         out_dir: PathBuf::from("reproduce-fmu"),
         backend: "fmu".into(),
-        resume: false,
+        mode: agent::Mode::Fresh,
+        force: false,
+        simulator: agent::SimulatorIdentity::new("fmu"),
     };
     let mut args = std::env::args().skip(1);
     let fmu_path = PathBuf::from(
@@ -28,7 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     while let Some(a) = args.next() {
         match a.as_str() {
             "--quick" => opts.quick = true,
-            "--resume" => opts.resume = true,
+            "--resume" => opts.mode = agent::Mode::Resume,
             "--threads" => opts.threads = args.next().ok_or("--threads N")?.parse()?,
             "--seed" => opts.seed = args.next().ok_or("--seed S")?.parse()?,
             dir => opts.out_dir = PathBuf::from(dir),

@@ -20,13 +20,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         threads: 2,
         out_dir: PathBuf::from("reproduce-native"),
         backend: "native".into(),
-        resume: false,
+        mode: agent::Mode::Fresh,
+        force: false,
+        simulator: agent::SimulatorIdentity::new("native-feeder"),
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--quick" => opts.quick = true,
-            "--resume" => opts.resume = true,
+            "--resume" => opts.mode = agent::Mode::Resume,
             "--threads" => opts.threads = args.next().ok_or("--threads N")?.parse()?,
             "--seed" => opts.seed = args.next().ok_or("--seed S")?.parse()?,
             dir => opts.out_dir = PathBuf::from(dir),

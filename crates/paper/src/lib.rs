@@ -45,8 +45,14 @@ pub struct ReproduceOptions {
     /// Name of the backend behind the factory (`fmu` or `native`); shown in
     /// the report.
     pub backend: String,
-    /// Reuse finished training repeats found in the output directory.
-    pub resume: bool,
+    /// Fresh (refused over another run), resume (reuse every finished
+    /// episode of the same reproduction found in `out_dir`) or overwrite;
+    /// the same for each experiment's subdirectory.
+    pub mode: agent::Mode,
+    /// Run even when an experiment's size looks absurd.
+    pub force: bool,
+    /// What the factory simulates (see [`agent::RunContext::simulator`]).
+    pub simulator: agent::SimulatorIdentity,
 }
 
 /// Errors of a reproduction.

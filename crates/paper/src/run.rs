@@ -115,7 +115,9 @@ impl Runner<'_> {
             factory: self.factory,
             threads: self.opts.threads,
             out_dir: Some(dir),
-            resume: self.opts.resume,
+            simulator: self.opts.simulator.clone(),
+            mode: self.opts.mode,
+            force: self.opts.force,
             progress,
         }
     }
@@ -262,12 +264,16 @@ pub(crate) fn reproduce(
     let plan_toml = plan
         .to_toml()
         .map_err(|e| PaperError::Config(e.to_string()))?;
-    std::fs::create_dir_all(&opts.out_dir).map_err(|e| {
-        PaperError::Output(agent::AgentError::Io {
-            path: opts.out_dir.display().to_string(),
-            source: e,
-        })
-    })?;
+    // The top directory is a run of its own (fingerprint, lock); each
+    // experiment's subdirectory is another, opened by the agent crate.
+    let fingerprint = run_dir::Fingerprint {
+        tool: run_dir::TOOL.to_string(),
+        experiment: "reproduce".into(),
+        simulator: opts.simulator.clone(),
+        config: format!("backend = {:?}\n{plan_toml}", opts.backend),
+    };
+    let _top = run_dir::RunDir::open(&opts.out_dir, &fingerprint, opts.mode)
+        .map_err(|e| PaperError::Output(e.into()))?;
     output::write_atomic(&opts.out_dir.join("plan.toml"), plan_toml.as_bytes())?;
     let mut r = Runner {
         opts,

@@ -39,7 +39,9 @@ fn quick_reproduction_on_native_backend_writes_a_complete_report_with_its_figure
         threads: 2,
         out_dir: out.clone(),
         backend: "native".into(),
-        resume: false,
+        mode: agent::Mode::Fresh,
+        force: false,
+        simulator: agent::SimulatorIdentity::new("native-feeder"),
     };
     let s = reproduce(&opts, &feeder, &NoProgress).unwrap();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();

@@ -19,6 +19,10 @@
 //! * **Partial results** (`partial/<name>`): each stored with the run's
 //!   digest; [`RunDir::load_partial`] returns only those whose digest matches,
 //!   so even a tampered or stale file cannot be mixed into a resumed run.
+//! * **Journals** (`partial/<name>.jsonl`, [`Journal`]): many small results
+//!   (one line per finished episode) appended as they come, so a run that
+//!   fails or is killed keeps what it finished; the header line carries the
+//!   run's digest and a torn last line is dropped on reading.
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions, TryLockError};
@@ -35,6 +39,12 @@ pub const FINGERPRINT_FILE: &str = "fingerprint.json";
 pub const LOCK_FILE: &str = ".tclrl.lock";
 /// Subdirectory of resumable partial results.
 pub const PARTIAL_DIR: &str = "partial";
+/// The producing tool as recorded in fingerprints (every crate of the
+/// workspace shares its version).
+pub const TOOL: &str = concat!("tclrl ", env!("CARGO_PKG_VERSION"));
+
+mod journal;
+pub use journal::Journal;
 
 /// Which simulator produced the results.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -154,7 +164,8 @@ impl Fingerprint {
 }
 
 /// How a run treats what is already in its directory.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Into an empty directory, or over an earlier run with the same
     /// fingerprint (its results would be the same); anything else is refused.
@@ -202,6 +213,8 @@ pub enum RunDirError {
     },
     #[error("{}: unreadable {FINGERPRINT_FILE} ({message}); use --overwrite to replace the run", dir.display())]
     BadFingerprint { dir: PathBuf, message: String },
+    #[error("{}: exists and is not a directory; --out needs a directory", dir.display())]
+    NotADirectory { dir: PathBuf },
     #[error("{}: {source}", path.display())]
     Io {
         path: PathBuf,
@@ -214,7 +227,7 @@ pub enum RunDirError {
     Output(#[from] outfile::OutputError),
 }
 
-fn io_err(path: &Path) -> impl FnOnce(io::Error) -> RunDirError + '_ {
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(io::Error) -> RunDirError + '_ {
     move |source| RunDirError::Io {
         path: path.to_path_buf(),
         source,
@@ -246,6 +259,11 @@ impl RunDir {
     /// Create or open `dir` for the run `fingerprint` (see [`Mode`]), take
     /// its lock and record the fingerprint.
     pub fn open(dir: &Path, fingerprint: &Fingerprint, mode: Mode) -> Result<RunDir, RunDirError> {
+        if std::fs::metadata(dir).is_ok_and(|m| !m.is_dir()) {
+            return Err(RunDirError::NotADirectory {
+                dir: dir.to_path_buf(),
+            });
+        }
         std::fs::create_dir_all(dir).map_err(io_err(dir))?;
         let lock = take_lock(dir)?;
         let found = match (read_fingerprint(dir), mode) {
@@ -320,6 +338,31 @@ impl RunDir {
     /// The run's fingerprint digest (stored with every partial result).
     pub fn digest(&self) -> &str {
         &self.digest
+    }
+
+    /// Open the journal `partial/<name>.jsonl` (see [`Journal`]): with
+    /// `reuse` (a resume) the entries this very run left there are kept
+    /// and available through [`Journal::get`]; otherwise it starts empty.
+    pub fn journal<T: Serialize + DeserializeOwned>(
+        &self,
+        name: &str,
+        reuse: bool,
+    ) -> Result<Journal<T>, RunDirError> {
+        Journal::open(
+            &self.partial_path(&format!("{name}.jsonl")),
+            &self.digest,
+            reuse,
+        )
+    }
+
+    /// Remove the partial result `partial/<name>` (missing is fine).
+    pub fn remove_partial(&self, name: &str) -> Result<(), RunDirError> {
+        let path = self.partial_path(name);
+        match std::fs::remove_file(&path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+            Err(e) => Err(io_err(&path)(e)),
+        }
     }
 
     fn partial_path(&self, name: &str) -> PathBuf {

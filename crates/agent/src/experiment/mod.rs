@@ -9,10 +9,14 @@
 //!   single episodes.
 //! * [`sweep`]: baseline and sweep. [`train`]: Q-learning.
 //! * [`artifacts`]: every output file and figure.
+//! * `run`: the output directory of a run (fingerprint, lock, resumable
+//!   partial results); `size`: refusing runs of absurd size.
 
 pub mod artifacts;
 pub mod config;
+mod run;
 pub mod runner;
+mod size;
 pub mod sweep;
 pub mod train;
 
@@ -21,6 +25,7 @@ mod tests;
 
 use std::path::Path;
 
+use run_dir::{Mode, SimulatorIdentity};
 use serde::{Deserialize, Serialize};
 use simulator::{SimError, Simulator};
 
@@ -31,6 +36,7 @@ use crate::stats::Stats;
 pub use config::{
     paper_constant_ks, BaselineConfig, CompetingConfig, HistorySource, SweepConfig, TrainConfig,
 };
+pub use size::{MAX_STEPS_PER_EPISODE, MAX_TOTAL_STEPS, MAX_TRAJECTORY_BYTES};
 pub use sweep::{run_baseline, run_baseline_env, run_sweep, run_sweep_env};
 pub use train::{run_train, run_train_env};
 
@@ -42,6 +48,8 @@ pub trait Progress: Sync {
     fn start(&self, label: &str, total: u64);
     fn inc(&self, n: u64);
     fn finish(&self);
+    /// A remark for the user: what a resume reuses, a clamped thread count.
+    fn note(&self, _message: &str) {}
 }
 
 /// A [`Progress`] that reports nothing.
@@ -58,15 +66,23 @@ impl Progress for NoProgress {
 pub struct RunContext<'a> {
     /// Creates the simulator (native model or FMU); one instance per worker.
     pub factory: &'a SimulatorFactory,
-    /// Worker threads (0 = one per core). A model that allows one instance
-    /// per process runs only with 1.
+    /// What the factory simulates (an FMU's GUID and SHA-256, the native
+    /// model's version): part of the output directory's fingerprint, so a
+    /// resume never mixes results of two models.
+    pub simulator: SimulatorIdentity,
+    /// Worker threads (0 = one per core); clamped to the cores and to the
+    /// tasks that can run at once (with a note). A model that allows one
+    /// instance per process runs only with 1.
     pub threads: usize,
-    /// Where to write the outputs (`None`: compute and return only).
+    /// Where to write the outputs (`None`: compute and return only). The
+    /// directory is a [`run_dir::RunDir`]: fingerprinted, locked, refused
+    /// when it holds another run unless [`Mode::Overwrite`].
     pub out_dir: Option<&'a Path>,
-    /// Reuse the finished parts of a training run found in `out_dir/partial/`
-    /// (refused if `config.toml` differs). Baselines and sweeps are cheap and
-    /// always rerun; for them `resume` only checks the config.
-    pub resume: bool,
+    /// Fresh, resume (reuse every finished episode of the same run found in
+    /// `out_dir`) or overwrite.
+    pub mode: Mode,
+    /// Run even when the run's size (steps, memory) looks absurd.
+    pub force: bool,
     pub progress: &'a dyn Progress,
 }
 
@@ -151,38 +167,15 @@ pub struct TrainSummary {
     pub wall_time_s: f64,
 }
 
-/// Create `dir` and write `config.toml`; with `resume`, an existing config
-/// must be the same.
-pub(crate) fn prepare_dir<T: Serialize>(
-    dir: &Path,
-    cfg: &T,
-    resume: bool,
-) -> Result<(), AgentError> {
-    std::fs::create_dir_all(dir).map_err(|e| AgentError::io(dir, e))?;
-    let text = format!(
-        "# Fully resolved configuration of this run (seed included).\n{}",
-        output::to_toml(cfg)?
-    );
-    let path = dir.join("config.toml");
-    if resume && path.exists() {
-        let old = std::fs::read_to_string(&path).map_err(|e| AgentError::io(&path, e))?;
-        if old != text {
-            return Err(AgentError::ResumeMismatch {
-                dir: dir.display().to_string(),
-                reason: "config.toml differs from the current configuration".into(),
-            });
-        }
-        return Ok(());
-    }
-    output::write_atomic(&path, text.as_bytes())
-}
-
-/// Lets the runners write whichever config they were called with.
+/// The fully resolved configuration of a run as `config.toml` holds it.
 pub trait ConfigFile {
-    fn prepare(&self, dir: &Path, resume: bool) -> Result<(), AgentError>;
+    fn config_text(&self) -> Result<String, AgentError>;
 }
 impl<T: Serialize> ConfigFile for T {
-    fn prepare(&self, dir: &Path, resume: bool) -> Result<(), AgentError> {
-        prepare_dir(dir, self, resume)
+    fn config_text(&self) -> Result<String, AgentError> {
+        Ok(format!(
+            "# Fully resolved configuration of this run (seed included).\n{}",
+            output::to_toml(self)?
+        ))
     }
 }

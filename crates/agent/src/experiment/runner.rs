@@ -16,6 +16,7 @@ use crate::output::EpisodeRecord;
 use crate::qlearn::QLearner;
 use crate::spec::EnvSpec;
 
+use super::size::RunSize;
 use super::{RunContext, SimulatorFactory};
 
 /// What every task drives: an environment over a simulator of its own.
@@ -59,6 +60,19 @@ pub struct ModelFacts {
     pub compiled: Compiled,
 }
 
+impl ModelFacts {
+    /// The size of a run of `episodes` episodes of up to `steps` steps on
+    /// `threads` workers.
+    pub(crate) fn size(&self, episodes: usize, steps: usize, threads: usize) -> RunSize {
+        RunSize {
+            episodes: episodes as u64,
+            steps_per_episode: (steps as u64).saturating_add(self.compiled.warmup_steps() as u64),
+            values_per_step: self.compiled.columns().len() as u64,
+            threads: threads as u64,
+        }
+    }
+}
+
 fn make_worker(factory: &SimulatorFactory, spec: &EnvSpec) -> Result<Worker, AgentError> {
     let sim =
         factory().map_err(|e| SimError::Other(format!("could not create the simulator: {e}")))?;
@@ -74,10 +88,22 @@ pub struct Workers<'a> {
     pool: Option<rayon::ThreadPool>,
     sequential: Option<Mutex<Worker>>,
     pub facts: ModelFacts,
+    threads: usize,
 }
 
 impl<'a> Workers<'a> {
-    pub fn new(ctx: &RunContext<'a>, spec: &EnvSpec) -> Result<Workers<'a>, AgentError> {
+    /// Workers for tasks of which at most `max_tasks` can run at once (the
+    /// thread count is clamped to it and to the cores, with a note).
+    pub fn new(
+        ctx: &RunContext<'a>,
+        spec: &EnvSpec,
+        max_tasks: usize,
+    ) -> Result<Workers<'a>, AgentError> {
+        let (threads, note) =
+            super::size::effective_threads(ctx.threads, max_tasks, super::size::cores());
+        if let Some(n) = note {
+            ctx.progress.note(&n);
+        }
         let probe = make_worker(ctx.factory, spec)?;
         let caps = probe.simulator().capabilities();
         let facts = ModelFacts {
@@ -85,19 +111,19 @@ impl<'a> Workers<'a> {
             reset_strategy: probe.reset_strategy().to_string(),
             compiled: probe.compiled().clone(),
         };
-        if caps.one_instance_per_process && ctx.threads != 1 {
+        if caps.one_instance_per_process && threads != 1 {
             return Err(AgentError::InvalidConfig(format!(
                 "{} declares canBeInstantiatedOnlyOncePerProcess, so it cannot run on several \
                  threads of one process: run with --threads 1 (results do not depend on it)",
                 facts.model
             )));
         }
-        let (pool, sequential) = if ctx.threads == 1 {
+        let (pool, sequential) = if threads == 1 {
             (None, Some(Mutex::new(probe)))
         } else {
             drop(probe);
             let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(ctx.threads)
+                .num_threads(threads)
                 .build()
                 .map_err(|e| AgentError::ThreadPool(e.to_string()))?;
             (Some(pool), None)
@@ -108,7 +134,13 @@ impl<'a> Workers<'a> {
             pool,
             sequential,
             facts,
+            threads,
         })
+    }
+
+    /// Threads in use (after clamping).
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// Run `n` tasks, results in index order.

@@ -12,6 +12,7 @@ use crate::spec::EnvSpec;
 use crate::stats::Stats;
 
 use super::artifacts;
+use super::run::Run;
 use super::runner::{constant_episode, Episode, Workers};
 use super::{BaselineConfig, ConfigFile, KStats, RunContext, SweepConfig, SweepSummary};
 
@@ -22,19 +23,34 @@ pub(crate) fn constant_seed(master: u64, phase: &str, e: usize) -> u64 {
 }
 
 /// Constant-action episodes for every (action, seed) pair, in that order.
+/// Each finished episode goes to the journal `name` of the run, and a
+/// resume takes the finished ones from there.
 pub(crate) fn constant_grid(
     workers: &Workers,
-    ctx: &RunContext,
+    run: &Run,
+    name: &str,
     actions: &[Vec<f64>],
     steps: usize,
     seeds: &[u64],
 ) -> Result<Vec<Vec<Episode>>, AgentError> {
     let n = seeds.len();
+    let journal = run.journal::<Episode>(name)?;
+    let progress = run.ctx.progress;
     let flat = workers.run(actions.len() * n, |w, i| {
-        let out = constant_episode(w, &actions[i / n], steps, seeds[i % n], false).map(|x| x.0);
-        ctx.progress.inc(1);
-        out
+        if let Some(done) = journal.as_ref().and_then(|j| j.get(i as u64)) {
+            progress.inc(1);
+            return Ok(done.clone());
+        }
+        let (ep, _) = constant_episode(w, &actions[i / n], steps, seeds[i % n], false)?;
+        if let Some(j) = &journal {
+            j.record(i as u64, &ep)?;
+        }
+        progress.inc(1);
+        Ok(ep)
     })?;
+    if let Some(j) = &journal {
+        j.flush()?;
+    }
     let mut it = flat.into_iter();
     Ok(actions
         .iter()
@@ -88,7 +104,7 @@ pub(crate) fn k_column(actions: &[Vec<f64>], i: usize) -> Option<f64> {
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn select_constant(
     workers: &Workers,
-    ctx: &RunContext,
+    run: &Run,
     actions: &[Vec<f64>],
     steps: usize,
     master_seed: u64,
@@ -99,7 +115,7 @@ pub(crate) fn select_constant(
     let seeds: Vec<u64> = (0..episodes)
         .map(|e| constant_seed(master_seed, "select", e))
         .collect();
-    let grid = constant_grid(workers, ctx, actions, steps, &seeds)?;
+    let grid = constant_grid(workers, run, phase, actions, steps, &seeds)?;
     let per_k: Vec<KStats> = actions
         .iter()
         .zip(&grid)
@@ -143,6 +159,7 @@ fn sweep_actions(spec: &EnvSpec) -> Vec<Vec<f64>> {
 }
 
 struct SweepRun<'a> {
+    /// `baseline` or `sweep` (also the fingerprint's experiment).
     label: &'a str,
     actions: Vec<Vec<f64>>,
     episodes: usize,
@@ -174,13 +191,15 @@ fn sweep_core(
         )));
     }
     let t0 = Instant::now();
-    let workers = Workers::new(ctx, spec)?;
-    if let Some(dir) = ctx.out_dir {
-        config_file.prepare(dir, ctx.resume)?;
-    }
-    let steps = workers.facts.compiled.n_steps();
-    let seed = spec.seed;
     let total = actions.len() * episodes + evaluate_episodes;
+    let workers = Workers::new(ctx, spec, total)?;
+    let steps = workers.facts.compiled.n_steps();
+    workers
+        .facts
+        .size(total, steps, workers.threads())
+        .check(label, ctx.force)?;
+    let run = Run::open(ctx, label, config_file)?;
+    let seed = spec.seed;
     ctx.progress.start(label, total as u64);
     let phase = if label == "baseline" {
         "baseline"
@@ -195,7 +214,7 @@ fn sweep_core(
         best,
     } = select_constant(
         &workers,
-        ctx,
+        &run,
         actions,
         steps,
         seed,
@@ -212,7 +231,8 @@ fn sweep_core(
             .collect();
         eval_eps = constant_grid(
             &workers,
-            ctx,
+            &run,
+            "evaluate",
             std::slice::from_ref(&best_action),
             steps,
             &eseeds,

@@ -5,6 +5,8 @@ use std::path::Path;
 
 use simulator::{SimError, Simulator};
 
+use run_dir::{Mode, SimulatorIdentity};
+
 use super::*;
 use crate::discretize::Binning;
 use crate::feeder::EnvConfig;
@@ -37,9 +39,11 @@ fn small_train() -> TrainConfig {
 fn ctx<'a>(dir: Option<&'a Path>, threads: usize, resume: bool) -> RunContext<'a> {
     RunContext {
         factory: &toy_factory,
+        simulator: SimulatorIdentity::new("toy"),
         threads,
         out_dir: dir,
-        resume,
+        mode: if resume { Mode::Resume } else { Mode::Fresh },
+        force: false,
         progress: &NoProgress,
     }
 }
@@ -105,6 +109,13 @@ fn episodes_csv_is_bit_identical_for_one_and_two_threads() {
     assert_ne!(s3.test, s1.test);
 }
 
+/// A partial result's stored value (beside the run's digest).
+fn tamper(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    edit(&mut v["value"]);
+    std::fs::write(path, serde_json::to_vec(&v).unwrap()).unwrap();
+}
+
 #[test]
 fn resume_skips_finished_repeats_and_gives_the_same_result() {
     let dir = tempfile::tempdir().unwrap();
@@ -116,10 +127,9 @@ fn resume_skips_finished_repeats_and_gives_the_same_result() {
     std::fs::remove_file(dir.path().join("summary.json")).unwrap();
     std::fs::remove_file(dir.path().join("episodes.csv")).unwrap();
     std::fs::remove_file(dir.path().join("partial/repeat_002.json")).unwrap();
-    let p1 = dir.path().join("partial/repeat_001.json");
-    let mut r1: train::RepeatResult = output::read_json(&p1).unwrap();
-    r1.test_metric[0] = 42.0;
-    output::write_json(&p1, &r1).unwrap();
+    tamper(&dir.path().join("partial/repeat_001.json"), |v| {
+        v["test_metric"][0] = 42.0.into()
+    });
 
     let resumed = run_train(&cfg, &ctx(Some(dir.path()), 2, true)).unwrap();
     assert_eq!(
@@ -134,10 +144,182 @@ fn resume_skips_finished_repeats_and_gives_the_same_result() {
     assert!(dir.path().join("partial/repeat_002.json").exists());
     assert_eq!(std::fs::read(dir.path().join("episodes.csv")).unwrap(), csv);
 
-    // Resuming with another configuration is refused.
-    let other = TrainConfig { seed: 5, ..cfg };
+    // Resuming with another configuration is refused, naming the difference,
+    // and leaves the directory as it was.
+    let other = TrainConfig {
+        seed: 5,
+        ..cfg.clone()
+    };
     let e = run_train(&other, &ctx(Some(dir.path()), 1, true)).unwrap_err();
-    assert!(matches!(e, AgentError::ResumeMismatch { .. }), "{e}");
+    assert!(
+        matches!(
+            e,
+            AgentError::RunDir(run_dir::RunDirError::ResumeMismatch { .. })
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("seed = 5"), "{e}");
+    // So is a fresh run of another configuration, unless overwriting.
+    let e = run_train(&other, &ctx(Some(dir.path()), 1, false)).unwrap_err();
+    assert!(
+        matches!(e, AgentError::RunDir(run_dir::RunDirError::OtherRun { .. })),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(dir.path().join("episodes.csv")).unwrap(), csv);
+    let over = RunContext {
+        mode: Mode::Overwrite,
+        ..ctx(Some(dir.path()), 1, false)
+    };
+    run_train(&other, &over).unwrap();
+    assert!(
+        !dir.path().join("partial/repeat_002.json").exists() || {
+            // Rewritten by the new run, under its own digest.
+            let t = std::fs::read_to_string(dir.path().join("config.toml")).unwrap();
+            t.contains("seed = 5")
+        }
+    );
+    // A fresh run of the same configuration over its own directory is fine.
+    run_train(&other, &ctx(Some(dir.path()), 1, false)).unwrap();
+}
+
+/// A factory whose instances share a countdown: one step fails after `n`.
+fn failing_factory(n: usize) -> impl Fn() -> Result<Box<dyn Simulator>, SimError> + Sync {
+    let countdown = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(n));
+    move || -> Result<Box<dyn Simulator>, SimError> {
+        Ok(Box::new(ToySim {
+            fail_countdown: Some(countdown.clone()),
+            ..ToySim::default()
+        }))
+    }
+}
+
+/// Collects the notes of a run.
+#[derive(Default)]
+struct Notes(std::sync::Mutex<Vec<String>>);
+impl Progress for Notes {
+    fn start(&self, _label: &str, _total: u64) {}
+    fn inc(&self, _n: u64) {}
+    fn finish(&self) {}
+    fn note(&self, message: &str) {
+        self.0.lock().unwrap().push(message.to_string());
+    }
+}
+
+#[test]
+fn a_run_that_fails_keeps_its_finished_episodes_and_resumes_bit_identically() {
+    let clean = tempfile::tempdir().unwrap();
+    let cfg = TrainConfig {
+        binning: Binning::Quantile(Default::default()),
+        history: HistorySource::QLearning { episodes: 2 },
+        ..small_train()
+    };
+    run_train(&cfg, &ctx(Some(clean.path()), 1, false)).unwrap();
+    let want = std::fs::read(clean.path().join("episodes.csv")).unwrap();
+    // Fail at several points: in the reference episodes, in the history
+    // episodes, in training, in the test episodes of a later repeat. Each
+    // episode is 30 steps; the reference takes 2 x 3 + 4 + 4 episodes.
+    for fail_at in [
+        100,
+        14 * 30 + 40,
+        14 * 30 + 3 * 30 + 10,
+        14 * 30 + 2 * 12 * 30 + 250,
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let failing = failing_factory(fail_at);
+        let c = RunContext {
+            factory: &failing,
+            ..ctx(Some(dir.path()), 1, false)
+        };
+        let e = run_train(&cfg, &c).unwrap_err();
+        assert!(e.to_string().contains("failed on purpose"), "{e}");
+        assert!(!dir.path().join("episodes.csv").exists());
+        let notes = Notes::default();
+        let c = RunContext {
+            progress: &notes,
+            ..ctx(Some(dir.path()), 1, true)
+        };
+        let resumed = run_train(&cfg, &c).unwrap();
+        assert!(resumed.repeats.len() == 3);
+        let notes = notes.0.lock().unwrap();
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains("reused") || n.contains("continuing after")),
+            "failing at step {fail_at}: the resume reused nothing: {notes:?}"
+        );
+        assert!(
+            std::fs::read(dir.path().join("episodes.csv")).unwrap() == want,
+            "failing at step {fail_at} then resuming changed episodes.csv"
+        );
+    }
+    // Sweeps keep their finished episodes too.
+    let sweep = SweepConfig {
+        ks: vec![0.1, 1.0, 7.0],
+        episodes: 4,
+        evaluate_episodes: 3,
+        env: EnvConfig {
+            length: 20.0,
+            ..EnvConfig::default()
+        },
+        ..SweepConfig::default()
+    };
+    let clean = tempfile::tempdir().unwrap();
+    run_sweep(&sweep, &ctx(Some(clean.path()), 1, false)).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let failing = failing_factory(7 * 20 + 5);
+    let c = RunContext {
+        factory: &failing,
+        ..ctx(Some(dir.path()), 1, false)
+    };
+    run_sweep(&sweep, &c).unwrap_err();
+    let journal = std::fs::read_to_string(dir.path().join("partial/sweep.jsonl")).unwrap();
+    assert_eq!(
+        journal.lines().count(),
+        1 + 7,
+        "the header and 7 finished episodes"
+    );
+    run_sweep(&sweep, &ctx(Some(dir.path()), 1, true)).unwrap();
+    assert_eq!(
+        std::fs::read(dir.path().join("episodes.csv")).unwrap(),
+        std::fs::read(clean.path().join("episodes.csv")).unwrap()
+    );
+}
+
+#[test]
+fn a_second_run_into_a_busy_directory_fails_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_train();
+    let fp = run_dir::Fingerprint {
+        tool: run_dir::TOOL.into(),
+        experiment: "train".into(),
+        simulator: SimulatorIdentity::new("toy"),
+        config: cfg.config_text().unwrap(),
+    };
+    let held = run_dir::RunDir::open(dir.path(), &fp, Mode::Fresh).unwrap();
+    let e = run_train(&cfg, &ctx(Some(dir.path()), 1, false)).unwrap_err();
+    assert!(
+        matches!(e, AgentError::RunDir(run_dir::RunDirError::Busy { .. })),
+        "{e}"
+    );
+    drop(held);
+    run_train(&cfg, &ctx(Some(dir.path()), 1, false)).unwrap();
+}
+
+#[test]
+fn an_absurd_run_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let cfg = BaselineConfig {
+        env: EnvConfig {
+            dt: 1e-9,
+            ..EnvConfig::default()
+        },
+        ..BaselineConfig::default()
+    };
+    let e = run_baseline(&cfg, &ctx(Some(&out), 1, false)).unwrap_err();
+    assert!(matches!(e, AgentError::TooLarge(_)), "{e}");
+    assert!(e.to_string().contains("steps in all"), "{e}");
+    assert!(!out.exists(), "nothing written for a refused run");
 }
 
 #[test]
@@ -302,10 +484,7 @@ fn backend_factory_failure_is_reported() {
         || -> Result<Box<dyn Simulator>, SimError> { Err(SimError::Other("no FMU".into())) };
     let c = RunContext {
         factory: &failing,
-        threads: 1,
-        out_dir: None,
-        resume: false,
-        progress: &NoProgress,
+        ..ctx(None, 1, false)
     };
     let e = run_baseline(&BaselineConfig::default(), &c).unwrap_err();
     assert!(e.to_string().contains("no FMU"), "{e}");

@@ -3,8 +3,7 @@
 //! ones; plus, when configured, the competing approach (best constant
 //! action) and the baseline action on the same test episodes.
 
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -13,20 +12,19 @@ use serde::{Deserialize, Serialize};
 use crate::discretize::{build_bins, DigitMap, ObservationDigit, StateEncoder};
 use crate::env::{Compiled, Trajectory};
 use crate::error::AgentError;
-use crate::output::{self, EpisodeRecord};
+use crate::output::EpisodeRecord;
 use crate::qlearn::QLearner;
 use crate::seed::derive_seed;
 use crate::spec::{EnvSpec, HistorySpec};
 use crate::stats::{mean_curve, moving_average, Stats};
 
 use super::artifacts;
+use super::run::Run;
 use super::runner::{q_episode, Worker, Workers};
 use super::sweep::{
-    constant_grid, k_column, kstats, metrics, select_constant, trajectories, ConstantSelection,
+    constant_grid, k_column, metrics, select_constant, trajectories, ConstantSelection,
 };
-use super::{
-    CompetingSummary, ConfigFile, Progress, RepeatSummary, RunContext, TrainConfig, TrainSummary,
-};
+use super::{CompetingSummary, ConfigFile, RepeatSummary, RunContext, TrainConfig, TrainSummary};
 
 /// Seed of Q-learning test episode `e`: the same test set for every repeat.
 fn test_seed(master: u64, e: usize) -> u64 {
@@ -171,7 +169,7 @@ fn competing_actions(spec: &EnvSpec) -> Vec<Vec<f64>> {
 fn reference_run(
     spec: &EnvSpec,
     workers: &Workers,
-    ctx: &RunContext,
+    run: &Run,
     train_steps: usize,
     test_steps: usize,
 ) -> Result<Reference, AgentError> {
@@ -198,7 +196,7 @@ fn reference_run(
             ..
         } = select_constant(
             workers,
-            ctx,
+            run,
             &actions,
             train_steps,
             spec.seed,
@@ -213,7 +211,7 @@ fn reference_run(
             reference.history = history_of(spec, &trajs);
         }
         if t.competing.enabled {
-            let eps = constant_grid(workers, ctx, one, test_steps, &tseeds)?.remove(0);
+            let eps = constant_grid(workers, run, "evaluate", one, test_steps, &tseeds)?.remove(0);
             reference.records.extend(
                 eps.iter()
                     .enumerate()
@@ -232,7 +230,8 @@ fn reference_run(
     }
     let baseline = vec![spec.baseline_values()];
     if t.baseline {
-        let eps = constant_grid(workers, ctx, &baseline, test_steps, &tseeds)?.remove(0);
+        let eps =
+            constant_grid(workers, run, "baseline", &baseline, test_steps, &tseeds)?.remove(0);
         reference.records.extend(
             eps.iter()
                 .enumerate()
@@ -247,109 +246,291 @@ fn reference_run(
     Ok(reference)
 }
 
+/// How often a training repeat in progress is checkpointed (at an episode
+/// boundary), so that even a killed run loses little. A run that fails
+/// with an error checkpoints at once, keeping every finished episode.
+const CHECKPOINT_INTERVAL: Duration = Duration::from_secs(10);
+
+/// A training repeat in progress: everything needed to continue it after
+/// its last finished episode exactly as if it had never stopped (the
+/// agents, the generator's position, what was recorded so far).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct RepeatProgress {
+    pub repeat: usize,
+    pub agent_seed: u64,
+    /// Word position of the agent's generator (high, low 64 bits) before
+    /// the next episode.
+    pub rng_word_pos: (u64, u64),
+    pub records: Vec<EpisodeRecord>,
+    /// Q-learning history episodes finished (data-driven bins "QL HD").
+    pub history_done: usize,
+    /// The agent of the history episodes, while they run.
+    pub history_agent: Option<QLearner>,
+    /// Per observation, the samples of the finished history episodes.
+    pub history_samples: Vec<Vec<f64>>,
+    /// The encoder and agent trained (once the history is known).
+    pub encoder: Option<StateEncoder>,
+    pub agent: Option<QLearner>,
+    pub train_metric: Vec<f64>,
+    pub train_steps: Vec<usize>,
+    pub test_metric: Vec<f64>,
+    pub first_train: Trajectory,
+    pub first_test: Trajectory,
+}
+
+/// The phase of a repeat's next episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Next {
+    History(usize),
+    Train(usize),
+    Test(usize),
+    Done,
+}
+
+impl RepeatProgress {
+    fn new(spec: &EnvSpec, r: usize) -> RepeatProgress {
+        RepeatProgress {
+            repeat: r,
+            agent_seed: derive_seed(spec.seed, "train", r as u64, "agent", 0),
+            rng_word_pos: (0, 0),
+            records: Vec::new(),
+            history_done: 0,
+            history_agent: None,
+            history_samples: vec![Vec::new(); spec.observation.len()],
+            encoder: None,
+            agent: None,
+            train_metric: Vec::new(),
+            train_steps: Vec::new(),
+            test_metric: Vec::new(),
+            first_train: Trajectory::default(),
+            first_test: Trajectory::default(),
+        }
+    }
+
+    fn episodes_done(&self) -> usize {
+        self.records.len()
+    }
+
+    fn rng(&self) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.agent_seed);
+        let (hi, lo) = self.rng_word_pos;
+        rng.set_word_pos((u128::from(hi) << 64) | u128::from(lo));
+        rng
+    }
+
+    fn save_rng(&mut self, rng: &ChaCha8Rng) {
+        let pos = rng.get_word_pos();
+        self.rng_word_pos = ((pos >> 64) as u64, pos as u64);
+    }
+
+    fn next(&self, spec: &EnvSpec, history_episodes: usize) -> Next {
+        let t = &spec.train;
+        if self.encoder.is_none() && self.history_done < history_episodes {
+            Next::History(self.history_done)
+        } else if self.train_metric.len() < t.train_episodes {
+            Next::Train(self.train_metric.len())
+        } else if self.test_metric.len() < t.test_episodes {
+            Next::Test(self.test_metric.len())
+        } else {
+            Next::Done
+        }
+    }
+}
+
+/// Episodes of Q-learning history per repeat (0 when the bins need none
+/// or take the competing approach's).
+fn history_episodes(spec: &EnvSpec) -> usize {
+    match spec.train.history {
+        HistorySpec::QLearning { episodes } if needs_history(spec) => episodes,
+        _ => 0,
+    }
+}
+
+/// One episode of repeat `p` in phase `next`; on success its results are
+/// in `p`. On an error `p` may hold a half-trained agent: the caller
+/// restores it.
+#[allow(clippy::too_many_arguments)]
+fn repeat_episode(
+    spec: &EnvSpec,
+    p: &mut RepeatProgress,
+    next: Next,
+    env: &mut Worker,
+    rng: &mut ChaCha8Rng,
+    bootstrap: Option<&StateEncoder>,
+    ca_history: &[Vec<f64>],
+    steps: (usize, usize),
+) -> Result<(), AgentError> {
+    let (train_steps, test_steps) = steps;
+    let r = p.repeat;
+    let n_actions = env.n_actions();
+    let seed_of =
+        |phase: &str, e: usize| derive_seed(spec.seed, "train", r as u64, phase, e as u64);
+    match next {
+        Next::History(e) => {
+            env.set_steps(train_steps);
+            let bootstrap = bootstrap.ok_or_else(|| {
+                AgentError::InvalidConfig("history episodes without a bootstrap binning".into())
+            })?;
+            let agent = p.history_agent.get_or_insert_with(|| {
+                QLearner::new(bootstrap.n_states(), n_actions, spec.qlearning.clone())
+            });
+            let ep = q_episode(env, agent, bootstrap, rng, seed_of("history", e), true)?;
+            for (samples, o) in p.history_samples.iter_mut().zip(&spec.observation) {
+                samples.extend(env.trajectory().column(&o.variable));
+            }
+            p.records.push(ep.record(r, "history", e, None));
+            p.history_done += 1;
+        }
+        Next::Train(e) => {
+            env.set_steps(train_steps);
+            let (enc, agent) = trained(spec, p, env, ca_history)?;
+            let ep = q_episode(env, agent, enc, rng, seed_of("train", e), true)?;
+            if e == 0 {
+                p.first_train = env.trajectory().clone();
+            }
+            p.train_metric.push(ep.metric);
+            p.train_steps.push(ep.steps);
+            p.records.push(ep.record(r, "train", e, None));
+        }
+        Next::Test(e) => {
+            env.set_steps(test_steps);
+            let (enc, agent) = trained(spec, p, env, ca_history)?;
+            let ep = q_episode(env, agent, enc, rng, test_seed(spec.seed, e), false)?;
+            if e == 0 {
+                p.first_test = env.trajectory().clone();
+            }
+            p.test_metric.push(ep.metric);
+            p.records.push(ep.record(r, "test", e, None));
+        }
+        Next::Done => {}
+    }
+    Ok(())
+}
+
+/// The encoder and agent being trained, built on first use from the
+/// history (Q-learning history episodes, or the competing approach's).
+fn trained<'p>(
+    spec: &EnvSpec,
+    p: &'p mut RepeatProgress,
+    env: &Worker,
+    ca_history: &[Vec<f64>],
+) -> Result<(&'p StateEncoder, &'p mut QLearner), AgentError> {
+    if p.encoder.is_none() {
+        let history = if history_episodes(spec) > 0 {
+            std::mem::take(&mut p.history_samples)
+        } else {
+            ca_history.to_vec()
+        };
+        p.history_agent = None;
+        let enc = build_encoder(spec, env.compiled(), &history, false)?;
+        p.agent = Some(QLearner::new(
+            enc.n_states(),
+            env.n_actions(),
+            spec.qlearning.clone(),
+        ));
+        p.encoder = Some(enc);
+    }
+    match (&p.encoder, &mut p.agent) {
+        (Some(e), Some(a)) => Ok((e, a)),
+        _ => Err(AgentError::InvalidConfig(
+            "a training repeat lost its agent".into(),
+        )),
+    }
+}
+
+/// One training repeat, continued from its checkpoint when resuming;
+/// checkpointed every [`CHECKPOINT_INTERVAL`] and at once on a failure.
 fn train_repeat(
     spec: &EnvSpec,
     r: usize,
     env: &mut Worker,
     ca_history: &[Vec<f64>],
-    progress: &dyn Progress,
+    run: &Run,
     steps: (usize, usize),
 ) -> Result<RepeatResult, AgentError> {
-    let t = &spec.train;
-    let (train_steps, test_steps) = steps;
-    let agent_seed = derive_seed(spec.seed, "train", r as u64, "agent", 0);
-    let mut rng = ChaCha8Rng::seed_from_u64(agent_seed);
-    let n_actions = env.n_actions();
-    let compiled = env.compiled().clone();
-    let mut records = Vec::new();
-    let mut first_train = Trajectory::default();
-    let mut first_test = Trajectory::default();
-    env.set_steps(train_steps);
-
-    let history: Vec<Vec<f64>> = match t.history {
-        HistorySpec::QLearning { episodes } if needs_history(spec) => {
-            let enc = build_encoder(spec, &compiled, &[], true)?;
-            let mut agent = QLearner::new(enc.n_states(), n_actions, spec.qlearning.clone());
-            let mut trajs = Vec::new();
-            for e in 0..episodes {
-                let seed = derive_seed(spec.seed, "train", r as u64, "history", e as u64);
-                let ep = q_episode(env, &mut agent, &enc, &mut rng, seed, true)?;
-                trajs.push(env.trajectory().clone());
-                records.push(ep.record(r, "history", e, None));
-                progress.inc(1);
-            }
-            history_of(spec, &trajs)
+    let ckpt = format!("repeat_{r:03}.ckpt.json");
+    let mut p = match run.load::<RepeatProgress>(&ckpt)? {
+        Some(p) if p.repeat == r && p.agent_seed == RepeatProgress::new(spec, r).agent_seed => {
+            run.note(&format!(
+                "repeat {r}: continuing after its {} finished episode(s)",
+                p.episodes_done()
+            ));
+            run.ctx.progress.inc(p.episodes_done() as u64);
+            p
         }
-        _ => ca_history.to_vec(),
+        _ => RepeatProgress::new(spec, r),
     };
-    let enc = build_encoder(spec, &compiled, &history, false)?;
-    let mut agent = QLearner::new(enc.n_states(), n_actions, spec.qlearning.clone());
-    let mut train_metric = Vec::with_capacity(t.train_episodes);
-    let mut train_steps_taken = Vec::with_capacity(t.train_episodes);
-    for e in 0..t.train_episodes {
-        let seed = derive_seed(spec.seed, "train", r as u64, "train", e as u64);
-        let ep = q_episode(env, &mut agent, &enc, &mut rng, seed, true)?;
-        if e == 0 {
-            first_train = env.trajectory().clone();
+    let mut rng = p.rng();
+    let history_eps = history_episodes(spec);
+    let bootstrap = if history_eps > 0 {
+        Some(build_encoder(spec, env.compiled(), &[], true)?)
+    } else {
+        None
+    };
+    let mut last_checkpoint = Instant::now();
+    loop {
+        let next = p.next(spec, history_eps);
+        if next == Next::Done {
+            break;
         }
-        train_metric.push(ep.metric);
-        train_steps_taken.push(ep.steps);
-        records.push(ep.record(r, "train", e, None));
-        progress.inc(1);
-    }
-    let mut test_metric = Vec::with_capacity(t.test_episodes);
-    env.set_steps(test_steps);
-    for e in 0..t.test_episodes {
-        let ep = q_episode(
+        // What an episode changes besides what it appends: restored if it fails.
+        let (agent_before, history_agent_before, rng_before) =
+            (p.agent.clone(), p.history_agent.clone(), rng.clone());
+        let encoder_was_built = p.encoder.is_some();
+        let samples_before = (!encoder_was_built).then(|| p.history_samples.clone());
+        if let Err(e) = repeat_episode(
+            spec,
+            &mut p,
+            next,
             env,
-            &mut agent,
-            &enc,
             &mut rng,
-            test_seed(spec.seed, e),
-            false,
-        )?;
-        if e == 0 {
-            first_test = env.trajectory().clone();
+            bootstrap.as_ref(),
+            ca_history,
+            steps,
+        ) {
+            p.agent = agent_before;
+            p.history_agent = history_agent_before;
+            if let Some(samples) = samples_before {
+                p.encoder = None;
+                p.history_samples = samples;
+            }
+            p.save_rng(&rng_before);
+            if p.episodes_done() > 0 {
+                // Keep what was finished; the episode's own error matters more
+                // than one storing the checkpoint.
+                if let Err(store) = run.store(&ckpt, &p) {
+                    log::warn!("repeat {r}: checkpoint not stored: {store}");
+                }
+            }
+            return Err(e);
         }
-        test_metric.push(ep.metric);
-        records.push(ep.record(r, "test", e, None));
-        progress.inc(1);
+        run.ctx.progress.inc(1);
+        if last_checkpoint.elapsed() >= CHECKPOINT_INTERVAL {
+            p.save_rng(&rng);
+            run.store(&ckpt, &p)?;
+            last_checkpoint = Instant::now();
+        }
     }
+    let (encoder, agent) = match (p.encoder, p.agent) {
+        (Some(e), Some(a)) => (e, a),
+        _ => {
+            return Err(AgentError::InvalidConfig(
+                "a training repeat finished without an agent".into(),
+            ))
+        }
+    };
     Ok(RepeatResult {
         repeat: r,
-        agent_seed,
-        records,
-        train_metric,
-        train_steps: train_steps_taken,
-        test_metric,
-        encoder: enc,
+        agent_seed: p.agent_seed,
+        records: p.records,
+        train_metric: p.train_metric,
+        train_steps: p.train_steps,
+        test_metric: p.test_metric,
+        encoder,
         agent,
-        first_train,
-        first_test,
+        first_train: p.first_train,
+        first_test: p.first_test,
     })
-}
-
-fn partial_path(dir: &Path, name: &str) -> PathBuf {
-    dir.join("partial").join(name)
-}
-
-/// Load a finished part if resuming, else compute and store it.
-fn load_or_compute<T, F>(ctx: &RunContext, name: &str, compute: F) -> Result<(T, bool), AgentError>
-where
-    T: Serialize + serde::de::DeserializeOwned,
-    F: FnOnce() -> Result<T, AgentError>,
-{
-    let path = ctx.out_dir.map(|d| partial_path(d, name));
-    if let (Some(p), true) = (&path, ctx.resume) {
-        if p.exists() {
-            return Ok((output::read_json(p)?, true));
-        }
-    }
-    let value = compute()?;
-    if let Some(p) = &path {
-        output::write_json(p, &value)?;
-    }
-    Ok((value, false))
 }
 
 fn validate(spec: &EnvSpec) -> Result<(), AgentError> {
@@ -389,66 +570,73 @@ fn train_core(
     validate(spec)?;
     let t = &spec.train;
     let t0 = Instant::now();
-    let workers = Workers::new(ctx, spec)?;
-    if let Some(dir) = ctx.out_dir {
-        config_file.prepare(dir, ctx.resume)?;
-        let p = dir.join("partial");
-        std::fs::create_dir_all(&p).map_err(|e| AgentError::io(&p, e))?;
-    }
-    let train_steps = workers.facts.compiled.n_steps();
-    let test_steps = t.test_steps.unwrap_or(train_steps);
-    let history_eps = match t.history {
-        HistorySpec::QLearning { episodes } if needs_history(spec) => episodes,
-        _ => 0,
-    };
+    let history_eps = history_episodes(spec);
     let needs_ca = needs_history(spec) && matches!(t.history, HistorySpec::CompetingApproach);
     let n_competing = competing_actions(spec).len();
-    let ref_eps = if t.competing.enabled || needs_ca {
+    let select_eps = if t.competing.enabled || needs_ca {
         n_competing * t.competing.select_episodes
     } else {
         0
-    } + if t.competing.enabled {
-        t.test_episodes
-    } else {
-        0
-    } + if t.baseline { t.test_episodes } else { 0 };
+    };
+    let ref_eps = select_eps
+        + if t.competing.enabled {
+            t.test_episodes
+        } else {
+            0
+        }
+        + if t.baseline { t.test_episodes } else { 0 };
     let per_repeat = history_eps + t.train_episodes + t.test_episodes;
+    let max_tasks = t.repeats.max(select_eps).max(t.test_episodes);
+    let workers = Workers::new(ctx, spec, max_tasks)?;
+    let train_steps = workers.facts.compiled.n_steps();
+    let test_steps = t.test_steps.unwrap_or(train_steps);
+    workers
+        .facts
+        .size(
+            ref_eps + t.repeats * per_repeat,
+            train_steps.max(test_steps),
+            workers.threads(),
+        )
+        .check("training run", ctx.force)?;
+    let run = Run::open(ctx, "train", config_file)?;
     ctx.progress
         .start("train", (ref_eps + t.repeats * per_repeat) as u64);
 
-    let (reference, reused) = load_or_compute(ctx, "reference.json", || {
-        reference_run(spec, &workers, ctx, train_steps, test_steps)
+    let (reference, reused) = run.load_or_compute("reference.json", || {
+        reference_run(spec, &workers, &run, train_steps, test_steps)
     })?;
     if reused {
+        run.note(&format!(
+            "the reference episodes ({ref_eps}: competing approach, baseline) reused"
+        ));
         ctx.progress.inc(ref_eps as u64);
     }
     let repeats: Vec<RepeatResult> = workers.run(t.repeats, |w, r| {
-        let (res, reused) = load_or_compute(ctx, &format!("repeat_{r:03}.json"), || {
+        let name = format!("repeat_{r:03}.json");
+        let (res, reused) = run.load_or_compute(&name, || {
             train_repeat(
                 spec,
                 r,
                 w,
                 &reference.history,
-                ctx.progress,
+                &run,
                 (train_steps, test_steps),
             )
         })?;
         if reused {
             if res.repeat != r || res.test_metric.len() != t.test_episodes {
-                return Err(AgentError::ResumeMismatch {
-                    dir: ctx
-                        .out_dir
-                        .map(|d| d.display().to_string())
-                        .unwrap_or_default(),
-                    reason: format!("partial/repeat_{r:03}.json does not match repeat {r}"),
-                });
+                return Err(AgentError::InvalidConfig(format!(
+                    "partial/{name} does not match repeat {r}"
+                )));
             }
+            run.note(&format!("repeat {r}: finished, reused"));
             ctx.progress.inc(per_repeat as u64);
+        } else {
+            run.remove(&format!("repeat_{r:03}.ckpt.json"))?;
         }
         Ok(res)
     })?;
     ctx.progress.finish();
-
     let w = t.smoothing_window;
     let curves: Vec<Vec<f64>> = repeats
         .iter()
@@ -501,7 +689,6 @@ fn train_core(
     if let Some(dir) = ctx.out_dir {
         artifacts::write_train(dir, spec, &summary, &reference, &repeats, &curves)?;
     }
-    let _ = kstats;
     Ok(summary)
 }
 
