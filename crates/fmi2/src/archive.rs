@@ -12,13 +12,19 @@ use std::path::{Component, Path, PathBuf};
 
 use crate::error::Fmi2Error;
 
-/// Limits applied when opening an FMU.
+/// Limits applied when opening an FMU, and where it is unpacked.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OpenOptions {
-    /// Largest total unpacked size accepted (default 1 GiB).
+    /// Largest total unpacked size accepted (default 1 GiB); also the
+    /// largest archive file read into memory for a cached unpack.
     pub max_unpacked_bytes: u64,
     /// Largest number of entries accepted (default 100 000).
     pub max_entries: usize,
+    /// Unpack into this cache, once per archive content (keyed by its
+    /// SHA-256, see [`crate::unpack_cache`]), instead of a private
+    /// temporary directory per [`crate::Fmu`]: repeated opens skip the
+    /// extraction and a crashed process leaves nothing of its own behind.
+    pub unpack_cache: Option<PathBuf>,
 }
 
 impl Default for OpenOptions {
@@ -26,6 +32,7 @@ impl Default for OpenOptions {
         OpenOptions {
             max_unpacked_bytes: 1 << 30,
             max_entries: 100_000,
+            unpack_cache: None,
         }
     }
 }
@@ -97,20 +104,50 @@ pub(crate) struct Listing {
     pub model_description: Option<Vec<u8>>,
 }
 
-fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, Fmi2Error> {
-    let io_error = |source| Fmi2Error::Io {
+/// Refuses anything but a regular file (through links), before opening:
+/// opening a FIFO would block, a device would be read forever.
+pub(crate) fn check_regular(archive: &Path) -> Result<fs::Metadata, Fmi2Error> {
+    let meta = fs::metadata(archive).map_err(|source| Fmi2Error::Io {
         path: archive.to_path_buf(),
         source,
-    };
-    // Checked before opening: opening a FIFO would block.
-    if !fs::metadata(archive).map_err(io_error)?.is_file() {
+    })?;
+    if !meta.is_file() {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        let kind = if t.is_dir() {
+            "a directory"
+        } else if t.is_fifo() {
+            "a FIFO (named pipe)"
+        } else if t.is_socket() {
+            "a socket"
+        } else if t.is_char_device() || t.is_block_device() {
+            "a device node"
+        } else {
+            "a special file"
+        };
         return Err(Fmi2Error::NotAZip {
             path: archive.to_path_buf(),
-            reason: "not a regular file".into(),
+            reason: format!("{kind}, not a regular file"),
         });
     }
-    let file = fs::File::open(archive).map_err(io_error)?;
-    zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| Fmi2Error::NotAZip {
+    Ok(meta)
+}
+
+fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, Fmi2Error> {
+    check_regular(archive)?;
+    let file = fs::File::open(archive).map_err(|source| Fmi2Error::Io {
+        path: archive.to_path_buf(),
+        source,
+    })?;
+    zip_of(archive, io::BufReader::new(file))
+}
+
+/// The zip directory of `reader` (the bytes of `archive`).
+pub(crate) fn zip_of<R: Read + io::Seek>(
+    archive: &Path,
+    reader: R,
+) -> Result<zip::ZipArchive<R>, Fmi2Error> {
+    zip::ZipArchive::new(reader).map_err(|e| Fmi2Error::NotAZip {
         path: archive.to_path_buf(),
         reason: e.to_string(),
     })
@@ -118,8 +155,8 @@ fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, 
 
 /// Pass 1 of unpacking (and all of inspecting): every name checked, links
 /// rejected, duplicates rejected, declared sizes summed against the limit.
-fn plan_entries(
-    zip: &mut zip::ZipArchive<io::BufReader<fs::File>>,
+fn plan_entries<R: Read + io::Seek>(
+    zip: &mut zip::ZipArchive<R>,
     options: &OpenOptions,
 ) -> Result<Vec<(String, PathBuf, bool)>, Fmi2Error> {
     if zip.len() > options.max_entries {
@@ -204,7 +241,16 @@ pub(crate) fn inspect(archive: &Path, options: &OpenOptions) -> Result<Listing, 
 /// Unpacks `archive` into `dest` (which must exist and be empty).
 pub(crate) fn unpack(archive: &Path, dest: &Path, options: &OpenOptions) -> Result<(), Fmi2Error> {
     let mut zip = open_zip(archive)?;
-    let plan = plan_entries(&mut zip, options)?;
+    unpack_zip(&mut zip, dest, options)
+}
+
+/// Unpacks an opened archive into `dest` (which must exist and be empty).
+pub(crate) fn unpack_zip<R: Read + io::Seek>(
+    zip: &mut zip::ZipArchive<R>,
+    dest: &Path,
+    options: &OpenOptions,
+) -> Result<(), Fmi2Error> {
+    let plan = plan_entries(zip, options)?;
 
     // Pass 2: extract, counting the bytes really produced.
     let mut written: u64 = 0;

@@ -12,6 +12,7 @@ use crate::ffi::{self, Capabilities, InstantiateError, RawInstance};
 use crate::instance::{settable_phases, CoSimulationInstance};
 use crate::logging::{CallLogger, LogSink, MessageHandler};
 use crate::model_description::{CoSimulation, ModelDescription, ScalarVariable, VariableType};
+use crate::unpack_cache::{self, UnpackedDir};
 
 /// The platform folder this build loads binaries from.
 pub const PLATFORM: &str = "linux64";
@@ -104,8 +105,9 @@ pub(crate) struct FmuShared {
     pub guid: CString,
     pub resource_uri: CString,
     pub library: Arc<ffi::Library>,
-    // Declared last so it is removed after the library is unloaded.
-    pub dir: tempfile::TempDir,
+    // Declared last so it is removed (or released) after the library is
+    // unloaded.
+    pub dir: UnpackedDir,
 }
 
 impl FmuShared {
@@ -175,8 +177,9 @@ impl std::fmt::Debug for InstanceOptions {
 }
 
 /// An opened FMU: unpacked into a private temporary directory (removed when
-/// the last of this value and its instances is dropped), its model
-/// description parsed and its `linux64` library loaded.
+/// the last of this value and its instances is dropped) or into the unpack
+/// cache ([`OpenOptions::unpack_cache`]), its model description parsed and
+/// its `linux64` library loaded.
 #[derive(Debug)]
 pub struct Fmu {
     shared: Arc<FmuShared>,
@@ -191,14 +194,20 @@ impl Fmu {
     /// Opens an FMU with explicit limits.
     pub fn open_with(path: impl AsRef<Path>, options: &OpenOptions) -> Result<Fmu, Fmi2Error> {
         let path = path.as_ref();
-        let dir = tempfile::Builder::new()
-            .prefix("fmi2-")
-            .tempdir()
-            .map_err(|source| Fmi2Error::Io {
-                path: std::env::temp_dir(),
-                source,
-            })?;
-        archive::unpack(path, dir.path(), options)?;
+        let dir = match &options.unpack_cache {
+            Some(root) => unpack_cache::unpack_cached(path, root, options)?.0,
+            None => {
+                let dir = tempfile::Builder::new()
+                    .prefix("fmi2-")
+                    .tempdir()
+                    .map_err(|source| Fmi2Error::Io {
+                        path: std::env::temp_dir(),
+                        source,
+                    })?;
+                archive::unpack(path, dir.path(), options)?;
+                UnpackedDir::Temp(dir)
+            }
+        };
 
         let md_path = dir.path().join("modelDescription.xml");
         if !md_path.is_file() {

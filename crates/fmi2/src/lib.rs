@@ -108,6 +108,7 @@ mod instance;
 mod logging;
 pub mod model_description;
 pub mod simulation;
+pub mod unpack_cache;
 mod validate;
 mod value;
 

@@ -21,9 +21,26 @@ enum Family {
     String,
 }
 
+/// Told about every FMI call an [`FmuSimulator`] is about to make: the
+/// function's name and the communication time. An isolation worker keeps
+/// the last one where it survives a crash of the FMU (its "black box").
+pub type CallHook = Box<dyn FnMut(&'static str, f64) + Send>;
+
+/// What an [`FmuSimulator`] does besides driving the FMU.
+#[derive(Default)]
+pub struct SimulatorHooks {
+    /// Called before every FMI call.
+    pub call: Option<CallHook>,
+    /// Every message the FMU logs, as it logs it (besides the `log` crate
+    /// and the error reports).
+    pub messages: Option<fmi2::MessageHandler>,
+}
+
 /// Any FMU as a [`Simulator`].
 pub struct FmuSimulator {
     fmu: Arc<fmi2::Fmu>,
+    hook: Option<CallHook>,
+    messages: Option<fmi2::MessageHandler>,
     instance: Option<CoSimulationInstance>,
     vars: VariableTable,
     /// (family, value reference) of every variable, by [`VarId`].
@@ -119,6 +136,32 @@ impl FmuSimulator {
 
     /// Instantiate `fmu` (not yet initialised).
     pub fn new(fmu: Arc<fmi2::Fmu>) -> Result<Self, SimError> {
+        Self::with_hooks(fmu, SimulatorHooks::default())
+    }
+
+    /// Tell the hook about the FMI call about to be made.
+    #[inline]
+    fn enter(&mut self, call: &'static str) {
+        if let Some(h) = self.hook.as_mut() {
+            h(call, self.time);
+        }
+    }
+
+    fn instantiate(&mut self) -> Result<CoSimulationInstance, SimError> {
+        self.enter("fmi2Instantiate");
+        self.fmu
+            .instantiate_with(
+                INSTANCE_NAME,
+                fmi2::InstanceOptions {
+                    message_handler: self.messages.clone(),
+                    ..fmi2::InstanceOptions::default()
+                },
+            )
+            .map_err(|e| fmi_err(0.0, e))
+    }
+
+    /// Instantiate `fmu` with `hooks` (not yet initialised).
+    pub fn with_hooks(fmu: Arc<fmi2::Fmu>, hooks: SimulatorHooks) -> Result<Self, SimError> {
         let md = fmu.model_description();
         let vars = variable_table(md);
         let caps = capabilities(md);
@@ -135,12 +178,11 @@ impl FmuSimulator {
                 (f, v.value_reference)
             })
             .collect();
-        let instance = fmu
-            .instantiate(INSTANCE_NAME, false, false)
-            .map_err(|e| fmi_err(0.0, e))?;
-        Ok(FmuSimulator {
+        let mut sim = FmuSimulator {
             fmu,
-            instance: Some(instance),
+            hook: hooks.call,
+            messages: hooks.messages,
+            instance: None,
             vars,
             refs,
             caps,
@@ -151,7 +193,9 @@ impl FmuSimulator {
             grid_n: 0,
             initialized: false,
             scratch_vrs: Vec::new(),
-        })
+        };
+        sim.instance = Some(sim.instantiate()?);
+        Ok(sim)
     }
 
     /// The underlying instance (for anything the interface does not cover).
@@ -169,8 +213,14 @@ impl FmuSimulator {
         let (family, vr) = self.refs[id.index()];
         let time = self.time;
         let r = match family {
-            Family::Real => self.inst()?.set_real(&[vr], &[value]),
-            Family::Boolean => self.inst()?.set_boolean(&[vr], &[value != 0.0]),
+            Family::Real => {
+                self.enter("fmi2SetReal");
+                self.inst()?.set_real(&[vr], &[value])
+            }
+            Family::Boolean => {
+                self.enter("fmi2SetBoolean");
+                self.inst()?.set_boolean(&[vr], &[value != 0.0])
+            }
             Family::Integer => {
                 if value.fract() != 0.0 || value.abs() > f64::from(i32::MAX) {
                     return Err(SimError::InvalidValue {
@@ -179,6 +229,7 @@ impl FmuSimulator {
                         reason: "an Integer variable needs a whole number".into(),
                     });
                 }
+                self.enter("fmi2SetInteger");
                 self.inst()?.set_integer(&[vr], &[value as i32])
             }
             Family::String => {
@@ -220,6 +271,7 @@ impl Simulator for FmuSimulator {
             self.scratch_vrs.clear();
             self.scratch_vrs
                 .extend(ids.iter().map(|id| self.refs[id.index()].1));
+            self.enter("fmi2GetReal");
             let inst = self.instance.as_mut().ok_or_else(|| {
                 SimError::Other("the FMU instance was freed by a failed re-instantiation".into())
             })?;
@@ -232,6 +284,7 @@ impl Simulator for FmuSimulator {
             *o = match family {
                 Family::Real => {
                     let mut x = [0.0];
+                    self.enter("fmi2GetReal");
                     self.inst()?
                         .get_real(&[vr], &mut x)
                         .map_err(|e| fmi_err(time, e))?;
@@ -239,6 +292,7 @@ impl Simulator for FmuSimulator {
                 }
                 Family::Integer => {
                     let mut x = [0];
+                    self.enter("fmi2GetInteger");
                     self.inst()?
                         .get_integer(&[vr], &mut x)
                         .map_err(|e| fmi_err(time, e))?;
@@ -246,6 +300,7 @@ impl Simulator for FmuSimulator {
                 }
                 Family::Boolean => {
                     let mut x = [false];
+                    self.enter("fmi2GetBoolean");
                     self.inst()?
                         .get_boolean(&[vr], &mut x)
                         .map_err(|e| fmi_err(time, e))?;
@@ -263,11 +318,15 @@ impl Simulator for FmuSimulator {
     }
 
     fn initialize(&mut self, start_time: f64) -> Result<(), SimError> {
-        let inst = self.inst()?;
-        inst.setup_experiment(None, start_time, None)
-            .and_then(|_| inst.enter_initialization_mode())
-            .and_then(|_| inst.exit_initialization_mode())
-            .map_err(|e| fmi_err(start_time, e))?;
+        let fail = |e| fmi_err(start_time, e);
+        self.enter("fmi2SetupExperiment");
+        self.inst()?
+            .setup_experiment(None, start_time, None)
+            .map_err(fail)?;
+        self.enter("fmi2EnterInitializationMode");
+        self.inst()?.enter_initialization_mode().map_err(fail)?;
+        self.enter("fmi2ExitInitializationMode");
+        self.inst()?.exit_initialization_mode().map_err(fail)?;
         self.time = start_time;
         self.restart_grid();
         self.initialized = true;
@@ -289,6 +348,7 @@ impl Simulator for FmuSimulator {
             });
         }
         let time = self.time;
+        self.enter("fmi2DoStep");
         let inst = self.inst()?;
         match inst.step(time, h) {
             Ok(fmi2::StepOutcome::Completed) => {
@@ -319,6 +379,7 @@ impl Simulator for FmuSimulator {
     fn reset(&mut self) -> Result<(), SimError> {
         let time = self.time;
         if self.initialized {
+            self.enter("fmi2Reset");
             self.inst()?.reset().map_err(|e| fmi_err(time, e))?;
         }
         self.initialized = false;
@@ -330,13 +391,15 @@ impl Simulator for FmuSimulator {
     fn reinstantiate(&mut self) -> Result<(), SimError> {
         // Free first: an FMU that allows one instance per process must never
         // see two.
+        if self.snapshot.is_some() {
+            self.enter("fmi2FreeFMUstate");
+        }
         self.snapshot = None;
+        if self.instance.is_some() {
+            self.enter("fmi2FreeInstance");
+        }
         self.instance = None;
-        self.instance = Some(
-            self.fmu
-                .instantiate(INSTANCE_NAME, false, false)
-                .map_err(|e| fmi_err(0.0, e))?,
-        );
+        self.instance = Some(self.instantiate()?);
         self.initialized = false;
         self.time = 0.0;
         self.restart_grid();
@@ -345,9 +408,11 @@ impl Simulator for FmuSimulator {
 
     fn save_snapshot(&mut self) -> Result<(), SimError> {
         let time = self.time;
+        self.enter("fmi2GetFMUstate");
         let inst = self.inst()?;
         let state = inst.get_fmu_state().map_err(|e| fmi_err(time, e))?;
         if let Some(old) = self.snapshot.replace(state) {
+            self.enter("fmi2FreeFMUstate");
             let inst = self.inst()?;
             inst.free_fmu_state(old).map_err(|e| fmi_err(time, e))?;
         }
@@ -360,6 +425,7 @@ impl Simulator for FmuSimulator {
             .snapshot
             .take()
             .ok_or_else(|| SimError::Other("restore_snapshot before save_snapshot".into()))?;
+        self.enter("fmi2SetFMUstate");
         let inst = self.inst()?;
         let r = inst.set_fmu_state(&state);
         let t = inst.time();

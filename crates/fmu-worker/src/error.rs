@@ -1,0 +1,100 @@
+//! The typed errors of isolation.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// How a worker stopped serving.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Death {
+    /// Killed by a signal (a segfault is signal 11, SIGSEGV).
+    Signal { number: i32, name: &'static str },
+    /// Ended by a call of `exit` (or by returning from main).
+    Exited { code: i32 },
+    /// Did not answer within the step timeout, and was killed.
+    TimedOut { after: Duration },
+    /// Closed the connection without ending (yet).
+    Hung,
+}
+
+impl std::fmt::Display for Death {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Death::Signal { number, name } => write!(f, "was killed by signal {number} ({name})"),
+            Death::Exited { code } => write!(f, "exited with status {code}"),
+            Death::TimedOut { after } => write!(
+                f,
+                "did not answer within the step timeout of {} s and was killed",
+                after.as_secs_f64()
+            ),
+            Death::Hung => write!(f, "closed its connection"),
+        }
+    }
+}
+
+/// Why an isolated FMU could not be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum WorkerError {
+    /// The worker process could not be started or did not connect.
+    #[error("cannot start the FMU worker {program}: {reason}")]
+    Spawn { program: PathBuf, reason: String },
+    /// The worker crashed, exited or hung while running the FMU.
+    #[error(
+        "the FMU {fmu} {death} during {call} at t = {time}{}",
+        log_lines(log)
+    )]
+    Died {
+        /// The FMU (model name and file).
+        fmu: String,
+        death: Death,
+        /// The FMI function being executed (from the worker's black box).
+        call: String,
+        /// The communication time of that call.
+        time: f64,
+        /// The last lines the FMU logged or printed.
+        log: Vec<String>,
+    },
+    /// The worker is gone (after an earlier failure).
+    #[error("the FMU {fmu} is no longer available: its worker failed earlier")]
+    Gone { fmu: String },
+    /// The worker answered something that does not fit the protocol.
+    #[error("the FMU worker of {fmu} broke the protocol: {reason}")]
+    Protocol { fmu: String, reason: String },
+    /// The isolated simulation failed inside the worker (fmi2's message).
+    #[error("{0}")]
+    Simulation(String),
+}
+
+fn log_lines(log: &[String]) -> String {
+    if log.is_empty() {
+        "; it logged nothing before".to_string()
+    } else {
+        format!(
+            "; its last messages:\n    {}",
+            log.join("\n    ")
+        )
+    }
+}
+
+/// The conventional name of signal `n` (Linux numbering).
+pub(crate) fn signal_name(n: i32) -> &'static str {
+    match n {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        3 => "SIGQUIT",
+        4 => "SIGILL",
+        5 => "SIGTRAP",
+        6 => "SIGABRT",
+        7 => "SIGBUS",
+        8 => "SIGFPE",
+        9 => "SIGKILL",
+        11 => "SIGSEGV",
+        13 => "SIGPIPE",
+        14 => "SIGALRM",
+        15 => "SIGTERM",
+        24 => "SIGXCPU",
+        25 => "SIGXFSZ",
+        31 => "SIGSYS",
+        _ => "signal",
+    }
+}

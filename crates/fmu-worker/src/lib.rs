@@ -1,0 +1,35 @@
+//! Crash isolation: an FMU's instance in a child worker process, so that an
+//! FMU that segfaults, calls `exit`, hangs or corrupts its logger's
+//! formatting ends with a typed error ([`WorkerError::Died`]: the FMU, how
+//! the worker died, the FMI call it was in, the simulation time and the
+//! FMU's last messages) instead of taking the caller down.
+//!
+//! * [`IsolatedSimulator`] is a [`simulator::Simulator`] over an FMU in a
+//!   worker (one round trip per episode step, see [`proxy`]): everything
+//!   that drives a `Simulator` (environments, experiments) runs on it
+//!   unchanged, with the same FMI calls and values as in process.
+//! * [`simulate_isolated`] runs fmi2's simulation loop (`fmu simulate`) in a
+//!   worker and streams its rows back.
+//! * The worker is [`worker_main`], served by `tclrl __fmu-worker` (the CLI
+//!   runs itself, [`WorkerCommand::this_executable`]) or by the
+//!   `tclrl-fmu-worker` binary of this crate, for front ends that are not
+//!   `tclrl` (the Python module): [`WorkerCommand`] says which, and
+//!   `$TCLRL_FMU_WORKER` overrides it.
+//! * How the parent starts, watches and diagnoses a worker: [`launch`];
+//!   what they say: [`protocol`].
+//!
+//! The parent never loads the FMU's code: it reads the model description
+//! from the archive (`fmi2::FmuArchive`) and leaves opening to the worker.
+
+pub mod error;
+pub mod launch;
+pub mod protocol;
+pub mod proxy;
+mod serve;
+mod simulate;
+
+pub use error::{Death, WorkerError};
+pub use launch::{IsolationOptions, WorkerCommand, KEPT_LINES};
+pub use proxy::IsolatedSimulator;
+pub use serve::worker_main;
+pub use simulate::simulate_isolated;

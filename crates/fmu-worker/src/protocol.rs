@@ -1,0 +1,326 @@
+//! What parent and worker say to each other over their Unix socket: one
+//! frame per message, a little-endian `u32` length then the message in
+//! postcard (compact binary serde: exact `f64`s, NaN and infinities
+//! included).
+//!
+//! A simulator session is `Open`, then `Batch`es, each answered by
+//! `Done` or `Failed` (with any number of `Log` frames before it). A batch
+//! carries every call the proxy could defer (sets, resets, initialisation)
+//! and at most one step, then the values to read, so that one step of an
+//! episode is one round trip. A simulation session (`fmu simulate`) is
+//! `Simulate`, answered by `Row`s, `NonFinite`, `Trace`, `Log` and
+//! `Heartbeat` frames and a final `Finished` or `SimulationFailed`.
+
+use std::io::{self, Read, Write};
+use std::path::PathBuf;
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use simulator::SimError;
+
+/// The largest frame accepted (a corrupt length must not allocate gigabytes).
+pub const MAX_FRAME: usize = 256 << 20;
+
+/// A call the proxy makes on the worker's simulator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Op {
+    Set { ids: Vec<u32>, values: Vec<f64> },
+    Initialize { start_time: f64 },
+    Step { h: f64 },
+    Reset,
+    Reinstantiate,
+    SaveSnapshot,
+    RestoreSnapshot,
+}
+
+impl Op {
+    /// The simulator method, for messages.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Op::Set { .. } => "set",
+            Op::Initialize { .. } => "initialize",
+            Op::Step { .. } => "step",
+            Op::Reset => "reset",
+            Op::Reinstantiate => "reinstantiate",
+            Op::SaveSnapshot => "save_snapshot",
+            Op::RestoreSnapshot => "restore_snapshot",
+        }
+    }
+}
+
+/// Options of an isolated `fmu simulate` (those of
+/// [`fmi2::SimulationOptions`] that are data; the input file is read by the
+/// worker).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimulateRequest {
+    pub start_time: Option<f64>,
+    pub stop_time: Option<f64>,
+    pub step_size: Option<f64>,
+    pub output_interval: Option<f64>,
+    pub relative_tolerance: Option<f64>,
+    pub start_values: Vec<(String, String)>,
+    pub constant_inputs: Vec<(String, String)>,
+    pub input_file: Option<PathBuf>,
+    pub interpolate: bool,
+    pub output_variables: Vec<String>,
+    pub timeout_s: Option<f64>,
+    pub debug_logging: Option<Vec<String>>,
+    pub instance_name: Option<String>,
+    /// Send every FMI call's trace line (`--fmi-logging`).
+    pub trace_calls: bool,
+}
+
+/// Parent to worker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Request {
+    /// Open the FMU (through the unpack cache, if given) and instantiate it.
+    Open {
+        fmu: PathBuf,
+        unpack_cache: Option<PathBuf>,
+    },
+    /// `ops` in order, then read `get` (if any) into the reply.
+    Batch { ops: Vec<Op>, get: Option<Vec<u32>> },
+    /// Run fmi2's simulation loop, streaming its rows.
+    Simulate {
+        fmu: PathBuf,
+        unpack_cache: Option<PathBuf>,
+        options: SimulateRequest,
+    },
+}
+
+/// A [`SimError`] as it crosses the process boundary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum WireError {
+    UnknownVariable { name: String, hint: String },
+    InvalidValue { name: String, value: f64, reason: String },
+    NonFinite { name: String, value: f64, time: f64 },
+    Simulation { time: f64, message: String },
+    /// Anything else, as its message.
+    Other(String),
+}
+
+impl From<&SimError> for WireError {
+    fn from(e: &SimError) -> Self {
+        match e {
+            SimError::UnknownVariable { name, hint } => WireError::UnknownVariable {
+                name: name.clone(),
+                hint: hint.clone(),
+            },
+            SimError::InvalidValue {
+                name,
+                value,
+                reason,
+            } => WireError::InvalidValue {
+                name: name.clone(),
+                value: *value,
+                reason: reason.clone(),
+            },
+            SimError::NonFinite { name, value, time } => WireError::NonFinite {
+                name: name.clone(),
+                value: *value,
+                time: *time,
+            },
+            SimError::Simulation { time, message, .. } => WireError::Simulation {
+                time: *time,
+                message: message.clone(),
+            },
+            other => WireError::Other(other.to_string()),
+        }
+    }
+}
+
+impl From<WireError> for SimError {
+    fn from(e: WireError) -> Self {
+        match e {
+            WireError::UnknownVariable { name, hint } => SimError::UnknownVariable { name, hint },
+            WireError::InvalidValue {
+                name,
+                value,
+                reason,
+            } => SimError::InvalidValue {
+                name,
+                value,
+                reason,
+            },
+            WireError::NonFinite { name, value, time } => SimError::NonFinite { name, value, time },
+            WireError::Simulation { time, message } => SimError::Simulation {
+                time,
+                message,
+                source: None,
+            },
+            WireError::Other(m) => SimError::Other(m),
+        }
+    }
+}
+
+/// A recorded value of `fmu simulate`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum WireValue {
+    Real(f64),
+    Integer(i32),
+    Boolean(bool),
+    String(String),
+}
+
+impl From<&fmi2::Value> for WireValue {
+    fn from(v: &fmi2::Value) -> Self {
+        match v {
+            fmi2::Value::Real(x) => WireValue::Real(*x),
+            fmi2::Value::Integer(x) => WireValue::Integer(*x),
+            fmi2::Value::Boolean(x) => WireValue::Boolean(*x),
+            fmi2::Value::String(x) => WireValue::String(x.clone()),
+        }
+    }
+}
+
+impl From<WireValue> for fmi2::Value {
+    fn from(v: WireValue) -> Self {
+        match v {
+            WireValue::Real(x) => fmi2::Value::Real(x),
+            WireValue::Integer(x) => fmi2::Value::Integer(x),
+            WireValue::Boolean(x) => fmi2::Value::Boolean(x),
+            WireValue::String(x) => fmi2::Value::String(x),
+        }
+    }
+}
+
+/// Worker to parent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Reply {
+    /// The FMU is open and instantiated.
+    Opened,
+    /// A batch succeeded: the time after it, whether its step (if any)
+    /// ended with the model terminating itself, the values read.
+    Done {
+        time: f64,
+        terminated: bool,
+        values: Vec<f64>,
+    },
+    /// Op `op` of the batch failed (the ones before it were done).
+    Failed { op: u32, time: f64, error: WireError },
+    /// A message the FMU logged (`level` as the `log` crate's, 1 = error).
+    Log {
+        level: u8,
+        category: String,
+        message: String,
+    },
+    /// `fmu simulate`: one row.
+    Row { time: f64, values: Vec<WireValue> },
+    /// `fmu simulate`: the first non-finite value of column `column`.
+    NonFinite { column: u32, time: f64, value: f64 },
+    /// `fmu simulate`: one FMI call's trace line.
+    Trace(String),
+    /// `fmu simulate`: still working (keeps a step timeout from expiring
+    /// during long stretches without rows).
+    Heartbeat,
+    /// `fmu simulate` ended.
+    Finished {
+        terminated_at: Option<f64>,
+        steps: u64,
+        rows: u64,
+        last_time: f64,
+    },
+    /// `fmu simulate` failed (or opening the FMU did).
+    SimulationFailed(String),
+}
+
+/// Encode `msg` as one frame into `buf` (cleared first).
+pub fn encode<T: Serialize>(msg: &T, buf: &mut Vec<u8>) -> io::Result<()> {
+    buf.clear();
+    buf.extend_from_slice(&[0; 4]);
+    let mut out = postcard::to_extend(msg, std::mem::take(buf))
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))?;
+    let len = u32::try_from(out.len() - 4)
+        .map_err(|_| io::Error::new(io::ErrorKind::InvalidData, "frame too large"))?;
+    out[..4].copy_from_slice(&len.to_le_bytes());
+    *buf = out;
+    Ok(())
+}
+
+/// Write `msg` as one frame (one `write_all` of a prepared buffer).
+pub fn send<T: Serialize>(w: &mut impl Write, msg: &T, buf: &mut Vec<u8>) -> io::Result<()> {
+    encode(msg, buf)?;
+    w.write_all(buf)
+}
+
+/// Read one frame into `buf` and decode it; `Ok(None)` at a clean end of
+/// the stream (before a frame's first byte).
+pub fn recv<T: DeserializeOwned>(r: &mut impl Read, buf: &mut Vec<u8>) -> io::Result<Option<T>> {
+    let mut len = [0u8; 4];
+    match r.read(&mut len[..1]) {
+        Ok(0) => return Ok(None),
+        Ok(_) => {}
+        Err(e) => return Err(e),
+    }
+    r.read_exact(&mut len[1..])?;
+    let len = u32::from_le_bytes(len) as usize;
+    if len > MAX_FRAME {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidData,
+            format!("frame of {len} bytes is beyond the limit of {MAX_FRAME}"),
+        ));
+    }
+    buf.resize(len, 0);
+    r.read_exact(buf)?;
+    postcard::from_bytes(buf)
+        .map(Some)
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_with_exact_floats_nan_and_infinity() {
+        let msg = Reply::Done {
+            time: 0.1 + 0.2,
+            terminated: false,
+            values: vec![f64::NAN, f64::INFINITY, -0.0, 1e-308, f64::MAX],
+        };
+        let mut buf = Vec::new();
+        let mut wire = Vec::new();
+        send(&mut wire, &msg, &mut buf).unwrap();
+        send(&mut wire, &Reply::Opened, &mut buf).unwrap();
+        let mut r = &wire[..];
+        let back: Reply = recv(&mut r, &mut buf).unwrap().unwrap();
+        let Reply::Done { time, values, .. } = back else {
+            panic!("{back:?}")
+        };
+        assert_eq!(time, 0.1 + 0.2);
+        assert!(values[0].is_nan());
+        assert_eq!(values[1], f64::INFINITY);
+        assert!(values[2].is_sign_negative());
+        assert_eq!(&values[3..], &[1e-308, f64::MAX]);
+        assert_eq!(recv::<Reply>(&mut r, &mut buf).unwrap(), Some(Reply::Opened));
+        assert_eq!(recv::<Reply>(&mut r, &mut buf).unwrap(), None);
+    }
+
+    #[test]
+    fn a_truncated_or_oversized_frame_is_an_error() {
+        let mut buf = Vec::new();
+        let mut wire = Vec::new();
+        send(&mut wire, &Reply::Trace("fmi2DoStep(...)".into()), &mut buf).unwrap();
+        let cut = &wire[..wire.len() - 2];
+        assert!(recv::<Reply>(&mut &cut[..], &mut buf).is_err());
+        let huge = (MAX_FRAME as u32 + 1).to_le_bytes();
+        assert!(recv::<Reply>(&mut &huge[..], &mut buf).is_err());
+    }
+
+    #[test]
+    fn simulator_errors_keep_their_kind_across_the_boundary() {
+        let e = SimError::NonFinite {
+            name: "y".into(),
+            value: f64::NAN,
+            time: 2.5,
+        };
+        let back = SimError::from(WireError::from(&e));
+        assert!(matches!(back, SimError::NonFinite { ref name, time, .. } if name == "y" && time == 2.5));
+        let e = SimError::Simulation {
+            time: 1.0,
+            message: "fmi2DoStep failed".into(),
+            source: None,
+        };
+        assert_eq!(SimError::from(WireError::from(&e)).to_string(), e.to_string());
+    }
+}

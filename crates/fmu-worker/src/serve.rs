@@ -1,0 +1,409 @@
+//! The worker's side: [`worker_main`] connects to the parent, opens the FMU
+//! and serves its requests until the connection closes.
+//!
+//! The worker hosts an [`FmuSimulator`] (the very code that runs an FMU in
+//! process) or runs fmi2's simulation loop, so an isolated run makes the
+//! same FMI calls with the same values as one in process. Its stdout and
+//! stderr belong to the FMU; the protocol only uses the socket.
+
+use std::ffi::OsString;
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Write};
+use std::os::fd::AsFd;
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use fmi2::simulation::{OutputColumn, RecorderError};
+use fmi2::{Fmu, LogRecord, OpenOptions, Recorder, SimulationEnd, SimulationOptions};
+use fmu_backend::{FmuSimulator, SimulatorHooks};
+use simulator::{SimError, Simulator, StepOutcome, VarId};
+
+use crate::launch::{write_black_box, BLACK_BOX_LEN};
+use crate::protocol::{self, Op, Reply, Request, SimulateRequest, WireValue};
+
+/// The parent's end of the socket, shared by the main loop, the FMU's log
+/// messages and (in `fmu simulate`) the call trace.
+struct Sink {
+    out: BufWriter<UnixStream>,
+    buf: Vec<u8>,
+    last_flush: Instant,
+}
+
+type SharedSink = Arc<Mutex<Sink>>;
+
+impl Sink {
+    fn send(&mut self, reply: &Reply) -> std::io::Result<()> {
+        protocol::send(&mut self.out, reply, &mut self.buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.last_flush = Instant::now();
+        self.out.flush()
+    }
+}
+
+fn lock(sink: &SharedSink) -> std::sync::MutexGuard<'_, Sink> {
+    sink.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Serve one parent: `args` ends with the socket path; standard input is
+/// the black box. Returns when the parent closes the connection.
+pub fn worker_main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    let Some(socket) = args.into_iter().last().map(PathBuf::from) else {
+        eprintln!("tclrl FMU worker: usage: <socket path> (started by tclrl, not by hand)");
+        return ExitCode::from(2);
+    };
+    match serve(&socket) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("tclrl FMU worker: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Exit when the parent is gone (its socket may stay open in a hung FMU
+/// call, or the FMU may loop forever without reading it).
+fn watch_parent() {
+    let parent = std::os::unix::process::parent_id();
+    let _ = std::thread::Builder::new()
+        .name("parent-watchdog".into())
+        .spawn(move || loop {
+            std::thread::sleep(Duration::from_millis(250));
+            if std::os::unix::process::parent_id() != parent {
+                std::process::exit(3);
+            }
+        });
+}
+
+fn serve(socket: &Path) -> Result<(), String> {
+    let black_box: File = std::io::stdin()
+        .as_fd()
+        .try_clone_to_owned()
+        .map(File::from)
+        .map_err(|e| format!("black box: {e}"))?;
+    let stream = UnixStream::connect(socket).map_err(|e| format!("{}: {e}", socket.display()))?;
+    watch_parent();
+    let mut reader = BufReader::new(stream.try_clone().map_err(|e| e.to_string())?);
+    let sink: SharedSink = Arc::new(Mutex::new(Sink {
+        out: BufWriter::with_capacity(64 << 10, stream),
+        buf: Vec::new(),
+        last_flush: Instant::now(),
+    }));
+    let mut rbuf = Vec::new();
+    let first: Option<Request> =
+        protocol::recv(&mut reader, &mut rbuf).map_err(|e| format!("reading the request: {e}"))?;
+    match first {
+        None => Ok(()),
+        Some(Request::Open { fmu, unpack_cache }) => {
+            serve_simulator(&fmu, unpack_cache, &mut reader, &sink, black_box, &mut rbuf)
+        }
+        Some(Request::Simulate {
+            fmu,
+            unpack_cache,
+            options,
+        }) => serve_simulation(&fmu, unpack_cache, options, &sink, black_box),
+        Some(other) => Err(format!("unexpected first request {other:?}")),
+    }
+}
+
+/// The FMU's log messages, sent at once (they must survive a crash that
+/// follows them).
+fn message_handler(sink: &SharedSink) -> fmi2::MessageHandler {
+    let sink = sink.clone();
+    Arc::new(move |r: &LogRecord| {
+        let level = match r.status {
+            fmi2::Fmi2Status::Ok | fmi2::Fmi2Status::Pending => 3,
+            fmi2::Fmi2Status::Warning | fmi2::Fmi2Status::Discard => 2,
+            _ => 1,
+        };
+        let mut s = lock(&sink);
+        let _ = s.send(&Reply::Log {
+            level,
+            category: r.category.clone(),
+            message: r.message.clone(),
+        });
+        let _ = s.flush();
+    })
+}
+
+fn open(fmu: &Path, unpack_cache: Option<PathBuf>) -> Result<Fmu, String> {
+    Fmu::open_with(
+        fmu,
+        &OpenOptions {
+            unpack_cache,
+            ..OpenOptions::default()
+        },
+    )
+    .map_err(|e| format!("opening {}: {e}", fmu.display()))
+}
+
+fn fail_open(sink: &SharedSink, message: String) -> Result<(), String> {
+    let mut s = lock(sink);
+    let _ = s.send(&Reply::SimulationFailed(message));
+    let _ = s.flush();
+    Ok(())
+}
+
+fn serve_simulator(
+    path: &Path,
+    unpack_cache: Option<PathBuf>,
+    reader: &mut BufReader<UnixStream>,
+    sink: &SharedSink,
+    black_box: File,
+    rbuf: &mut Vec<u8>,
+) -> Result<(), String> {
+    let fmu = match open(path, unpack_cache) {
+        Ok(f) => f,
+        Err(m) => return fail_open(sink, m),
+    };
+    let mut record = [0u8; BLACK_BOX_LEN];
+    let hooks = SimulatorHooks {
+        call: Some(Box::new(move |call: &'static str, time: f64| {
+            write_black_box(&black_box, &mut record, 0, call, time)
+        })),
+        messages: Some(message_handler(sink)),
+    };
+    let mut sim = match FmuSimulator::with_hooks(Arc::new(fmu), hooks) {
+        Ok(s) => s,
+        Err(e) => return fail_open(sink, e.to_string()),
+    };
+    {
+        let mut s = lock(sink);
+        s.send(&Reply::Opened).map_err(|e| e.to_string())?;
+        s.flush().map_err(|e| e.to_string())?;
+    }
+    let mut ids: Vec<VarId> = Vec::new();
+    let mut values: Vec<f64> = Vec::new();
+    loop {
+        let req: Option<Request> = match protocol::recv(reader, rbuf) {
+            Ok(r) => r,
+            // The parent is gone or closed the connection: done.
+            Err(_) => return Ok(()),
+        };
+        let Some(Request::Batch { ops, get }) = req else {
+            return Ok(());
+        };
+        let reply = run_batch(&mut sim, &ops, get.as_deref(), &mut ids, &mut values);
+        let mut s = lock(sink);
+        if s.send(&reply).and_then(|()| s.flush()).is_err() {
+            return Ok(());
+        }
+    }
+}
+
+fn run_batch(
+    sim: &mut FmuSimulator,
+    ops: &[Op],
+    get: Option<&[u32]>,
+    ids: &mut Vec<VarId>,
+    values: &mut Vec<f64>,
+) -> Reply {
+    let fail = |i: usize, sim: &FmuSimulator, e: &SimError| Reply::Failed {
+        op: i as u32,
+        time: sim.time(),
+        error: e.into(),
+    };
+    let n = sim.variables().len();
+    let mut terminated = false;
+    for (i, op) in ops.iter().enumerate() {
+        let r = match op {
+            Op::Set { ids: raw, values } => match checked_ids(raw, n, ids) {
+                Ok(()) => sim.set(ids, values),
+                Err(e) => Err(e),
+            },
+            Op::Initialize { start_time } => sim.initialize(*start_time),
+            Op::Step { h } => sim.step(*h).map(|o| {
+                terminated = o == StepOutcome::Terminated;
+            }),
+            Op::Reset => sim.reset(),
+            Op::Reinstantiate => sim.reinstantiate(),
+            Op::SaveSnapshot => sim.save_snapshot(),
+            Op::RestoreSnapshot => sim.restore_snapshot(),
+        };
+        if let Err(e) = r {
+            return fail(i, sim, &e);
+        }
+    }
+    let mut out = Vec::new();
+    if let Some(raw) = get {
+        if let Err(e) = checked_ids(raw, n, ids) {
+            return fail(ops.len(), sim, &e);
+        }
+        values.clear();
+        values.resize(ids.len(), 0.0);
+        if let Err(e) = sim.get(ids, values) {
+            return fail(ops.len(), sim, &e);
+        }
+        out = values.clone();
+    }
+    Reply::Done {
+        time: sim.time(),
+        terminated,
+        values: out,
+    }
+}
+
+/// Ids from the wire, each checked against the table's size.
+fn checked_ids(raw: &[u32], n: usize, ids: &mut Vec<VarId>) -> Result<(), SimError> {
+    ids.clear();
+    for &i in raw {
+        if i as usize >= n {
+            return Err(SimError::Other(format!("variable id {i} out of range (0..{n})")));
+        }
+        ids.push(VarId(i));
+    }
+    Ok(())
+}
+
+/// Sends rows (buffered, flushed at least every [`FLUSH_EVERY`]).
+struct RowSender {
+    sink: SharedSink,
+    columns: Vec<String>,
+    values: Vec<WireValue>,
+}
+
+/// Longest time rows or trace lines wait in the worker's buffer.
+const FLUSH_EVERY: Duration = Duration::from_millis(50);
+
+impl Recorder for RowSender {
+    fn start(&mut self, columns: &[OutputColumn]) -> Result<(), RecorderError> {
+        self.columns = columns.iter().map(|c| c.name.clone()).collect();
+        Ok(())
+    }
+
+    fn record(&mut self, time: f64, values: &[fmi2::Value]) -> Result<(), RecorderError> {
+        self.values.clear();
+        self.values.extend(values.iter().map(WireValue::from));
+        let mut s = lock(&self.sink);
+        let reply = Reply::Row {
+            time,
+            values: std::mem::take(&mut self.values),
+        };
+        s.send(&reply)?;
+        if let Reply::Row { values, .. } = reply {
+            self.values = values;
+        }
+        if s.last_flush.elapsed() >= FLUSH_EVERY {
+            s.flush()?;
+        }
+        Ok(())
+    }
+
+    fn non_finite(&mut self, column: &OutputColumn, time: f64, value: f64) {
+        let index = self
+            .columns
+            .iter()
+            .position(|c| *c == column.name)
+            .unwrap_or(0);
+        let mut s = lock(&self.sink);
+        let _ = s.send(&Reply::NonFinite {
+            column: index as u32,
+            time,
+            value,
+        });
+    }
+}
+
+fn simulation_options(
+    o: SimulateRequest,
+    sink: &SharedSink,
+    black_box: File,
+) -> Result<SimulationOptions, String> {
+    let inputs = o
+        .input_file
+        .as_deref()
+        .map(fmi2::InputTable::from_csv_path)
+        .transpose()
+        .map_err(|e| e.to_string())?;
+    let timeout = o
+        .timeout_s
+        .map(Duration::try_from_secs_f64)
+        .transpose()
+        .map_err(|e| format!("timeout: {e}"))?;
+    let trace = o.trace_calls;
+    let tsink = sink.clone();
+    let mut record = [0u8; BLACK_BOX_LEN];
+    let mut last_sent = Instant::now();
+    // After every FMI call: the black box names it (a crash is then in the
+    // call after it), the trace goes out if asked for, and a heartbeat
+    // keeps the parent's step timeout from expiring between rows.
+    let call_logger: fmi2::CallLogger = Box::new(move |line: &str| {
+        write_black_box(&black_box, &mut record, 1, line, f64::NAN);
+        if trace || last_sent.elapsed() >= FLUSH_EVERY {
+            let mut s = lock(&tsink);
+            let msg = if trace {
+                Reply::Trace(line.to_string())
+            } else {
+                Reply::Heartbeat
+            };
+            let _ = s.send(&msg);
+            if s.last_flush.elapsed() >= FLUSH_EVERY {
+                let _ = s.flush();
+            }
+            last_sent = Instant::now();
+        }
+    });
+    Ok(SimulationOptions {
+        start_time: o.start_time,
+        stop_time: o.stop_time,
+        step_size: o.step_size,
+        output_interval: o.output_interval,
+        relative_tolerance: o.relative_tolerance,
+        start_values: o.start_values,
+        constant_inputs: o.constant_inputs,
+        inputs,
+        interpolation: if o.interpolate {
+            fmi2::Interpolation::Linear
+        } else {
+            fmi2::Interpolation::Hold
+        },
+        output_variables: o.output_variables,
+        timeout,
+        debug_logging: o.debug_logging,
+        call_logger: Some(call_logger),
+        message_handler: Some(message_handler(sink)),
+        instance_name: o.instance_name,
+    })
+}
+
+fn serve_simulation(
+    path: &Path,
+    unpack_cache: Option<PathBuf>,
+    request: SimulateRequest,
+    sink: &SharedSink,
+    black_box: File,
+) -> Result<(), String> {
+    let fmu = match open(path, unpack_cache) {
+        Ok(f) => f,
+        Err(m) => return fail_open(sink, m),
+    };
+    let options = match simulation_options(request, sink, black_box) {
+        Ok(o) => o,
+        Err(m) => return fail_open(sink, m),
+    };
+    let mut rows = RowSender {
+        sink: sink.clone(),
+        columns: Vec::new(),
+        values: Vec::new(),
+    };
+    let result = fmi2::simulate_streaming(&fmu, options, &mut rows);
+    drop(fmu);
+    let reply = match result {
+        Ok(summary) => Reply::Finished {
+            terminated_at: match summary.end {
+                SimulationEnd::Terminated { time } => Some(time),
+                SimulationEnd::StopTime => None,
+            },
+            steps: summary.steps,
+            rows: summary.rows,
+            last_time: summary.last_time,
+        },
+        Err(e) => Reply::SimulationFailed(e.to_string()),
+    };
+    let mut s = lock(sink);
+    s.send(&reply).map_err(|e| e.to_string())?;
+    s.flush().map_err(|e| e.to_string())
+}
