@@ -195,8 +195,8 @@ fn leftovers(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// Rows reach the (hidden, temporary) output file while the run goes on:
-/// an FMU that kills the process at t = 1 leaves the rows before it in the
-/// temporary file, and no file under the output's name.
+/// an FMU run in process that kills the process at t = 1 leaves the rows
+/// before it in the temporary file, and no file under the output's name.
 #[test]
 fn rows_are_streamed_to_the_temporary_file_and_a_half_run_leaves_no_output() {
     let dir = tempfile::tempdir().unwrap();
@@ -212,6 +212,7 @@ fn rows_are_streamed_to_the_temporary_file_and_a_half_run_leaves_no_output() {
         "0.0005",
         "--out",
         s(&out),
+        "--in-process",
     ]);
     assert_eq!(run.status.code(), Some(42), "{}", stderr(&run));
     assert!(!out.exists(), "a half-run left a complete-looking output");
@@ -227,6 +228,43 @@ fn rows_are_streamed_to_the_temporary_file_and_a_half_run_leaves_no_output() {
     // are still unwritten when the process dies.
     let complete = text.lines().count() - 1;
     assert!(complete > 1000, "only {complete} rows reached the file");
+}
+
+/// The same FMU isolated (the default for an FMU not exported by tclrl):
+/// its exit is an error naming the status, the call and the time, and the
+/// temporary file is removed.
+#[test]
+fn an_isolated_fmu_that_exits_is_an_error_naming_the_call_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = fixture_fmu(dir.path(), "dies", &["-DFIXTURE_EXIT_AT=1.0"], |x| x);
+    let out = dir.path().join("rows.csv");
+    let run = tclrl(&[
+        "fmu",
+        "simulate",
+        s(&fmu),
+        "--stop",
+        "2",
+        "--step",
+        "0.0005",
+        "--out",
+        s(&out),
+    ]);
+    let err = stderr(&run);
+    assert_eq!(run.status.code(), Some(1), "{err}");
+    assert!(err.contains("exited with status 42"), "{err}");
+    assert!(err.contains("dies.fmu"), "{err}");
+    // In `fmu simulate` the worker's black box holds the last call that
+    // returned (the crash is in the one after it) and the time stepped to.
+    assert!(
+        err.contains("the FMI call after fmi2") && err.contains("at t = 1;"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    assert!(
+        leftovers(dir.path()).is_empty(),
+        "{:?}",
+        leftovers(dir.path())
+    );
 }
 
 #[test]

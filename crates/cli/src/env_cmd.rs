@@ -12,6 +12,7 @@ use sha2::{Digest, Sha256};
 use simulator::{SimError, Simulator, VariableTable};
 use tcl_model::NativeFeeder;
 
+use crate::isolation::IsolationArgs;
 use crate::simulate::BackendKind;
 
 /// A commented environment file: `tclrl env template`.
@@ -35,22 +36,39 @@ pub struct CheckArgs {
     /// Check against this FMU instead of the file's model.
     #[arg(long)]
     pub fmu: Option<PathBuf>,
+    #[command(flatten)]
+    pub isolation: IsolationArgs,
 }
 
-/// The model an environment file runs on.
+/// The model an environment file runs on. An FMU is known by its model
+/// description (read from the archive) until a factory opens it, in this
+/// process or, isolated, in worker processes.
 pub enum Model {
     Native,
-    Fmu { fmu: fmi2::Fmu, path: PathBuf },
+    Fmu {
+        path: PathBuf,
+        md: Box<fmi2::ModelDescription>,
+        isolation: Option<fmu_worker::IsolationOptions>,
+    },
 }
 
 impl Model {
     pub fn describe(&self) -> String {
         match self {
             Model::Native => "the native feeder (simulator = \"native-feeder\")".into(),
-            Model::Fmu { fmu, path } => format!(
-                "{} ({})",
-                fmu.model_description().model_name,
-                path.display()
+            Model::Fmu {
+                path,
+                md,
+                isolation,
+            } => format!(
+                "{} ({}{})",
+                md.model_name,
+                path.display(),
+                if isolation.is_some() {
+                    ", isolated"
+                } else {
+                    ""
+                }
             ),
         }
     }
@@ -59,27 +77,32 @@ impl Model {
     pub fn identity(&self) -> Result<agent::SimulatorIdentity> {
         match self {
             Model::Native => Ok(crate::experiments::native_identity()),
-            Model::Fmu { fmu, path } => {
-                crate::experiments::fmu_identity(path, fmu.model_description())
-            }
+            Model::Fmu { path, md, .. } => crate::experiments::fmu_identity(path, md),
         }
     }
 
     pub fn variables(&self) -> VariableTable {
         match self {
             Model::Native => NativeFeeder::new(20).variables().clone(),
-            Model::Fmu { fmu, .. } => fmu_backend::variable_table(fmu.model_description()),
+            Model::Fmu { md, .. } => fmu_backend::variable_table(md),
         }
     }
 
     /// One simulator per worker.
-    pub fn into_factory(self) -> Box<SimulatorFactory> {
-        match self {
+    pub fn into_factory(self) -> Result<Box<SimulatorFactory>> {
+        Ok(match self {
             Model::Native => Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
                 Ok(Box::new(NativeFeeder::new(20)))
             }),
-            Model::Fmu { fmu, .. } => crate::experiments::fmu_factory(fmu),
-        }
+            Model::Fmu {
+                path,
+                md,
+                isolation: Some(options),
+            } => crate::isolation::isolated_factory(&path, *md, options),
+            Model::Fmu { path, .. } => {
+                crate::experiments::fmu_factory(crate::cache::open_fmu(&path)?)
+            }
+        })
     }
 }
 
@@ -99,11 +122,16 @@ fn base_dir(env_path: &Path) -> PathBuf {
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
-fn open_fmu(path: &Path) -> Result<Model> {
-    let fmu = fmi2::Fmu::open(path).with_context(|| format!("opening {}", path.display()))?;
+/// The FMU at `path`, known by its model description (nothing of its code
+/// is loaded here).
+pub fn fmu_model(path: &Path, isolation: &IsolationArgs) -> Result<Model> {
+    let archive =
+        fmi2::FmuArchive::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let md = archive.model_description().clone();
     Ok(Model::Fmu {
-        fmu,
         path: path.to_path_buf(),
+        isolation: isolation.decide(&md)?,
+        md: Box::new(md),
     })
 }
 
@@ -116,7 +144,9 @@ pub fn resolve_model(
     fmu_override: Option<&Path>,
     backend: Option<BackendKind>,
     quiet: bool,
+    isolation: &IsolationArgs,
 ) -> Result<Model> {
+    let open_fmu = |p: &Path| fmu_model(p, isolation);
     if let Some(p) = fmu_override {
         return open_fmu(p);
     }
@@ -167,21 +197,6 @@ pub fn resolve_model(
     }
 }
 
-/// Where exported models are cached: `$TCLRL_CACHE_DIR`, else
-/// `$XDG_CACHE_HOME/tclrl`, else `~/.cache/tclrl`.
-fn cache_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("TCLRL_CACHE_DIR") {
-        return PathBuf::from(d);
-    }
-    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(d).join("tclrl");
-    }
-    match std::env::var_os("HOME") {
-        Some(h) => PathBuf::from(h).join(".cache/tclrl"),
-        None => std::env::temp_dir().join("tclrl-cache"),
-    }
-}
-
 /// The FMU of `class` in `source`, exported on first use and again
 /// whenever the source or the exporter (this binary) changes: the cache key
 /// hashes the source text, the class name and the binary's size and
@@ -205,7 +220,7 @@ pub fn cached_export(source: &Path, class: &str, quiet: bool) -> Result<PathBuf>
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    let dir = cache_dir().join("fmus");
+    let dir = crate::cache::cache_dir().join("fmus");
     let safe: String = class
         .chars()
         .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
@@ -244,7 +259,14 @@ pub fn run(cmd: EnvCommand) -> Result<()> {
 
 fn check(args: &CheckArgs) -> Result<()> {
     let (_, spec) = load(&args.file)?;
-    let model = resolve_model(&args.file, &spec, args.fmu.as_deref(), None, false)?;
+    let model = resolve_model(
+        &args.file,
+        &spec,
+        args.fmu.as_deref(),
+        None,
+        false,
+        &args.isolation,
+    )?;
     let vars = model.variables();
     let problems = agent::check::check(&spec, &vars);
     if !problems.is_empty() {
@@ -262,7 +284,7 @@ fn check(args: &CheckArgs) -> Result<()> {
     // Compile against a live instance: reports the reset strategy and
     // anything only an instance can tell.
     let describe = model.describe();
-    let factory = model.into_factory();
+    let factory = model.into_factory()?;
     let sim = factory().with_context(|| format!("instantiating {describe}"))?;
     let caps = sim.capabilities();
     let env = agent::Env::from_spec(sim, &spec)

@@ -14,7 +14,7 @@ use sha2::Digest;
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
 
-use crate::simulate::{open_fmu, BackendKind};
+use crate::simulate::BackendKind;
 
 #[derive(Args)]
 pub struct ExperimentArgs {
@@ -64,6 +64,8 @@ pub struct ExperimentArgs {
     /// No progress bars or summary on stdout.
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub isolation: crate::isolation::IsolationArgs,
 }
 
 #[derive(Args)]
@@ -94,6 +96,8 @@ pub struct ReproduceArgs {
     pub force: bool,
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub isolation: crate::isolation::IsolationArgs,
 }
 
 /// The run-directory mode of `--resume` / `--overwrite`.
@@ -193,6 +197,7 @@ pub fn feeder_model(
     kind: BackendKind,
     fmu_path: Option<&Path>,
     quiet: bool,
+    isolation: &crate::isolation::IsolationArgs,
 ) -> Result<(Box<SimulatorFactory>, agent::SimulatorIdentity)> {
     match kind {
         BackendKind::Native => Ok((
@@ -206,10 +211,9 @@ pub fn feeder_model(
                 Some(p) => p.to_path_buf(),
                 None => crate::feeder::ensure_feeder_fmu(quiet)?,
             };
-            let fmu = open_fmu(BackendKind::Fmu, Some(&path), quiet)?
-                .context("the FMU backend needs an FMU")?;
-            let identity = fmu_identity(&path, fmu.model_description())?;
-            Ok((fmu_factory(fmu), identity))
+            let model = crate::env_cmd::fmu_model(&path, isolation)?;
+            let identity = model.identity()?;
+            Ok((model.into_factory()?, identity))
         }
     }
 }
@@ -305,7 +309,8 @@ where
         .clone()
         .unwrap_or_else(|| Path::new("results").join(name));
     let backend = args.backend.unwrap_or(BackendKind::Native);
-    let (factory, simulator) = feeder_model(backend, args.fmu.as_deref(), args.quiet)?;
+    let (factory, simulator) =
+        feeder_model(backend, args.fmu.as_deref(), args.quiet, &args.isolation)?;
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
@@ -353,6 +358,7 @@ fn run_env_experiment<S>(
         args.fmu.as_deref(),
         args.backend,
         args.quiet,
+        &args.isolation,
     )?;
     let vars = model.variables();
     let problems = agent::check::check(&spec, &vars);
@@ -368,7 +374,7 @@ fn run_env_experiment<S>(
     }
     let described = model.describe();
     let simulator = model.identity()?;
-    let factory = model.into_factory();
+    let factory = model.into_factory()?;
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
@@ -506,7 +512,12 @@ fn length_report(s: &agent::TrainSummary) -> Option<String> {
 }
 
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
-    let (factory, simulator) = feeder_model(args.backend, args.fmu.as_deref(), args.quiet)?;
+    let (factory, simulator) = feeder_model(
+        args.backend,
+        args.fmu.as_deref(),
+        args.quiet,
+        &args.isolation,
+    )?;
     let bars = Bars::new();
     let opts = paper::ReproduceOptions {
         quick: args.quick,

@@ -1,9 +1,11 @@
 //! `tclrl`: thin command-line glue over the workspace's libraries.
 
+mod cache;
 mod env_cmd;
 mod experiments;
 mod feeder;
 mod fmu_cmd;
+mod isolation;
 mod simulate;
 
 use anyhow::Result;
@@ -43,9 +45,21 @@ enum Command {
     /// Environment files: a commented template, and checks against a model.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
+    /// The cache of unpacked and exported FMUs.
+    #[command(subcommand)]
+    Cache(cache::CacheCommand),
 }
 
 fn main() -> std::process::ExitCode {
+    // `tclrl __fmu-worker SOCKET`: this executable as an FMU isolation
+    // worker (started by tclrl itself, see the fmu-worker crate).
+    let mut args = std::env::args_os().skip(1);
+    if args
+        .next()
+        .is_some_and(|a| a == isolation::WORKER_SUBCOMMAND)
+    {
+        return fmu_worker::worker_main(args);
+    }
     let cli = Cli::parse();
     let level = match cli.verbose {
         0 => "warn",
@@ -81,6 +95,7 @@ fn run(command: Command) -> Result<()> {
         Command::Train(args) => experiments::train(&args),
         Command::Reproduce(args) => experiments::reproduce(&args),
         Command::Env(cmd) => env_cmd::run(cmd),
+        Command::Cache(cmd) => cache::run(cmd),
     }
 }
 

@@ -103,8 +103,7 @@ pub fn open_fmu(kind: BackendKind, path: Option<&Path>, quiet: bool) -> Result<O
         Some(p) => p.to_path_buf(),
         None => crate::feeder::ensure_feeder_fmu(quiet)?,
     };
-    let fmu = fmi2::Fmu::open(&path).with_context(|| format!("opening {}", path.display()))?;
-    Ok(Some(fmu))
+    Ok(Some(crate::cache::open_fmu(&path)?))
 }
 
 /// Zero-order-hold schedule of k_in: the second column of a CSV file whose

@@ -116,7 +116,13 @@ pub(crate) fn unpack_cached(
             }
         }
     }
-    Ok((UnpackedDir::Cached { path: dir, _lock: lock }, sha))
+    Ok((
+        UnpackedDir::Cached {
+            path: dir,
+            _lock: lock,
+        },
+        sha,
+    ))
 }
 
 /// Whether process `pid` is alive (Linux: `/proc/<pid>` exists).

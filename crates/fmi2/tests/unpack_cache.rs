@@ -35,22 +35,26 @@ fn an_fmu_is_unpacked_once_by_its_sha256_and_shared_by_every_open() {
     let sha = unpack_cache::sha256_file(&fmu.path).unwrap();
     let a = Fmu::open_with(&fmu.path, &cached(cache.path())).unwrap();
     assert_eq!(a.unpacked_dir(), cache.path().join(&sha));
-    let library = a
-        .unpacked_dir()
-        .join("binaries/linux64/first_order.so");
+    let library = a.unpacked_dir().join("binaries/linux64/first_order.so");
     let first = std::fs::metadata(&library).unwrap().modified().unwrap();
     // A copy of the same bytes elsewhere is the same entry, not unpacked again.
     let copy = fmu.dir.path().join("copy.fmu");
     std::fs::copy(&fmu.path, &copy).unwrap();
     let b = Fmu::open_with(&copy, &cached(cache.path())).unwrap();
     assert_eq!(b.unpacked_dir(), a.unpacked_dir());
-    assert_eq!(std::fs::metadata(&library).unwrap().modified().unwrap(), first);
+    assert_eq!(
+        std::fs::metadata(&library).unwrap().modified().unwrap(),
+        first
+    );
     let mut inst = b.instantiate("x", false, false).unwrap();
     inst.setup_experiment(None, 0.0, None).unwrap();
     // Dropping everything keeps the entry for the next run.
     drop((inst, a, b));
     assert!(cache.path().join(&sha).is_dir());
-    assert_eq!(entries(cache.path()), vec![sha.clone(), format!("{sha}.lock")]);
+    assert_eq!(
+        entries(cache.path()),
+        vec![sha.clone(), format!("{sha}.lock")]
+    );
 }
 
 #[test]
@@ -170,10 +174,7 @@ fn exact_duplicate_entries_are_refused_whatever_their_contents() {
         let path = archive_with_duplicate(dir.path(), "resources/data.txt", second);
         for options in [OpenOptions::default(), cached(dir.path())] {
             let err = Fmu::open_with(&path, &options).unwrap_err();
-            assert!(
-                err.to_string().contains("duplicate entry name"),
-                "{err}"
-            );
+            assert!(err.to_string().contains("duplicate entry name"), "{err}");
             assert!(err.to_string().contains("resources/data.txt"), "{err}");
         }
         let err = fmi2::FmuArchive::read(&path).unwrap_err();

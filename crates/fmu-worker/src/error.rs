@@ -39,10 +39,7 @@ pub enum WorkerError {
     #[error("cannot start the FMU worker {program}: {reason}")]
     Spawn { program: PathBuf, reason: String },
     /// The worker crashed, exited or hung while running the FMU.
-    #[error(
-        "the FMU {fmu} {death} during {call} at t = {time}{}",
-        log_lines(log)
-    )]
+    #[error("the FMU {fmu} {death} during {call} at t = {time}{}", log_lines(log))]
     Died {
         /// The FMU (model name and file).
         fmu: String,
@@ -69,10 +66,7 @@ fn log_lines(log: &[String]) -> String {
     if log.is_empty() {
         "; it logged nothing before".to_string()
     } else {
-        format!(
-            "; its last messages:\n    {}",
-            log.join("\n    ")
-        )
+        format!("; its last messages:\n    {}", log.join("\n    "))
     }
 }
 

@@ -115,7 +115,11 @@ fn push_line(ring: &Ring, line: String) {
 }
 
 /// Read lines of `pipe` into the ring (and on to stderr) until it closes.
-fn drain(pipe: impl Read + Send + 'static, ring: Ring, forward: bool) -> io::Result<JoinHandle<()>> {
+fn drain(
+    pipe: impl Read + Send + 'static,
+    ring: Ring,
+    forward: bool,
+) -> io::Result<JoinHandle<()>> {
     std::thread::Builder::new()
         .name("fmu-worker-output".into())
         .spawn(move || {
@@ -178,7 +182,13 @@ pub(crate) fn read_black_box(file: &File) -> (String, f64) {
 
 /// Write the black box's record (see [`read_black_box`]): `kind` 0 for a
 /// call being entered, 1 for the trace line of the last call returned.
-pub(crate) fn write_black_box(file: &File, record: &mut [u8; BLACK_BOX_LEN], kind: u8, text: &str, time: f64) {
+pub(crate) fn write_black_box(
+    file: &File,
+    record: &mut [u8; BLACK_BOX_LEN],
+    kind: u8,
+    text: &str,
+    time: f64,
+) {
     let mut n = text.len().min(BLACK_BOX_LEN - 11);
     while !text.is_char_boundary(n) {
         n -= 1;
@@ -240,8 +250,14 @@ impl Connection {
         let ring: Ring = Arc::new(Mutex::new(VecDeque::new()));
         let mut threads = Vec::new();
         for pipe in [
-            child.stdout.take().map(|p| Box::new(p) as Box<dyn Read + Send>),
-            child.stderr.take().map(|p| Box::new(p) as Box<dyn Read + Send>),
+            child
+                .stdout
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>),
+            child
+                .stderr
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>),
         ]
         .into_iter()
         .flatten()
@@ -263,7 +279,12 @@ impl Connection {
                 for t in threads {
                     let _ = t.join();
                 }
-                let lines: Vec<String> = ring.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect();
+                let lines: Vec<String> = ring
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .iter()
+                    .cloned()
+                    .collect();
                 let output = if lines.is_empty() {
                     String::new()
                 } else {
@@ -323,6 +344,7 @@ impl Connection {
             match protocol::recv::<Reply>(&mut self.reader, &mut self.rbuf) {
                 Ok(Some(Reply::Log {
                     level,
+                    instance,
                     category,
                     message,
                 })) => {
@@ -331,13 +353,17 @@ impl Connection {
                         2 => log::Level::Warn,
                         _ => log::Level::Info,
                     };
-                    log::log!(target: "fmi2::fmu", lvl, "[{}] {category}: {message}", self.fmu);
+                    // As fmi2 logs an FMU's message in process.
+                    log::log!(target: "fmi2::fmu", lvl, "[{instance}] {category}: {message}");
                     push_line(&self.ring, format!("[{category}] {message}"));
                 }
                 Ok(Some(reply)) => return Ok(reply),
                 Ok(None) => return Err(self.died(None)),
                 Err(e)
-                    if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) =>
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) =>
                 {
                     return Err(self.died(deadline.map(|d| d.1)))
                 }

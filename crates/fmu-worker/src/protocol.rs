@@ -91,10 +91,24 @@ pub enum Request {
 /// A [`SimError`] as it crosses the process boundary.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum WireError {
-    UnknownVariable { name: String, hint: String },
-    InvalidValue { name: String, value: f64, reason: String },
-    NonFinite { name: String, value: f64, time: f64 },
-    Simulation { time: f64, message: String },
+    UnknownVariable {
+        name: String,
+        hint: String,
+    },
+    InvalidValue {
+        name: String,
+        value: f64,
+        reason: String,
+    },
+    NonFinite {
+        name: String,
+        value: f64,
+        time: f64,
+    },
+    Simulation {
+        time: f64,
+        message: String,
+    },
     /// Anything else, as its message.
     Other(String),
 }
@@ -197,10 +211,15 @@ pub enum Reply {
         values: Vec<f64>,
     },
     /// Op `op` of the batch failed (the ones before it were done).
-    Failed { op: u32, time: f64, error: WireError },
+    Failed {
+        op: u32,
+        time: f64,
+        error: WireError,
+    },
     /// A message the FMU logged (`level` as the `log` crate's, 1 = error).
     Log {
         level: u8,
+        instance: String,
         category: String,
         message: String,
     },
@@ -292,7 +311,10 @@ mod tests {
         assert_eq!(values[1], f64::INFINITY);
         assert!(values[2].is_sign_negative());
         assert_eq!(&values[3..], &[1e-308, f64::MAX]);
-        assert_eq!(recv::<Reply>(&mut r, &mut buf).unwrap(), Some(Reply::Opened));
+        assert_eq!(
+            recv::<Reply>(&mut r, &mut buf).unwrap(),
+            Some(Reply::Opened)
+        );
         assert_eq!(recv::<Reply>(&mut r, &mut buf).unwrap(), None);
     }
 
@@ -315,12 +337,17 @@ mod tests {
             time: 2.5,
         };
         let back = SimError::from(WireError::from(&e));
-        assert!(matches!(back, SimError::NonFinite { ref name, time, .. } if name == "y" && time == 2.5));
+        assert!(
+            matches!(back, SimError::NonFinite { ref name, time, .. } if name == "y" && time == 2.5)
+        );
         let e = SimError::Simulation {
             time: 1.0,
             message: "fmi2DoStep failed".into(),
             source: None,
         };
-        assert_eq!(SimError::from(WireError::from(&e)).to_string(), e.to_string());
+        assert_eq!(
+            SimError::from(WireError::from(&e)).to_string(),
+            e.to_string()
+        );
     }
 }

@@ -122,6 +122,7 @@ fn message_handler(sink: &SharedSink) -> fmi2::MessageHandler {
         let mut s = lock(&sink);
         let _ = s.send(&Reply::Log {
             level,
+            instance: r.instance_name.clone(),
             category: r.category.clone(),
             message: r.message.clone(),
         });
@@ -251,7 +252,9 @@ fn checked_ids(raw: &[u32], n: usize, ids: &mut Vec<VarId>) -> Result<(), SimErr
     ids.clear();
     for &i in raw {
         if i as usize >= n {
-            return Err(SimError::Other(format!("variable id {i} out of range (0..{n})")));
+            return Err(SimError::Other(format!(
+                "variable id {i} out of range (0..{n})"
+            )));
         }
         ids.push(VarId(i));
     }
@@ -327,11 +330,17 @@ fn simulation_options(
     let tsink = sink.clone();
     let mut record = [0u8; BLACK_BOX_LEN];
     let mut last_sent = Instant::now();
+    // The communication time of the next call: the start, then the end of
+    // the last step done.
+    let mut time = o.start_time.unwrap_or(0.0);
     // After every FMI call: the black box names it (a crash is then in the
     // call after it), the trace goes out if asked for, and a heartbeat
     // keeps the parent's step timeout from expiring between rows.
     let call_logger: fmi2::CallLogger = Box::new(move |line: &str| {
-        write_black_box(&black_box, &mut record, 1, line, f64::NAN);
+        if let Some(t) = time_after_step(line) {
+            time = t;
+        }
+        write_black_box(&black_box, &mut record, 1, line, time);
         if trace || last_sent.elapsed() >= FLUSH_EVERY {
             let mut s = lock(&tsink);
             let msg = if trace {
@@ -367,6 +376,19 @@ fn simulation_options(
         message_handler: Some(message_handler(sink)),
         instance_name: o.instance_name,
     })
+}
+
+/// The time a traced `fmi2DoStep` call stepped to (its communication point
+/// plus its step size).
+fn time_after_step(line: &str) -> Option<f64> {
+    let rest = line.strip_prefix("fmi2DoStep(currentCommunicationPoint=")?;
+    let (current, rest) = rest.split_once(',')?;
+    let step = rest
+        .trim_start()
+        .strip_prefix("communicationStepSize=")?
+        .split(',')
+        .next()?;
+    Some(current.parse::<f64>().ok()? + step.parse::<f64>().ok()?)
 }
 
 fn serve_simulation(
@@ -406,4 +428,20 @@ fn serve_simulation(
     let mut s = lock(sink);
     s.send(&reply).map_err(|e| e.to_string())?;
     s.flush().map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::time_after_step;
+
+    #[test]
+    fn the_time_of_a_crash_in_a_simulation_is_the_end_of_the_last_step_done() {
+        let line = "fmi2DoStep(currentCommunicationPoint=0.75, communicationStepSize=0.25, \
+                    noSetFMUStatePriorToCurrentPoint=fmi2True) -> fmi2OK";
+        assert_eq!(time_after_step(line), Some(1.0));
+        assert_eq!(
+            time_after_step("fmi2GetReal(vr=[1], nvr=1, value=[0.5]) -> fmi2OK"),
+            None
+        );
+    }
 }

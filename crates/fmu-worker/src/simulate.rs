@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use fmi2::simulation::OutputColumn;
 use fmi2::simulation::NonFinite;
+use fmi2::simulation::OutputColumn;
 use fmi2::{Recorder, SimulationEnd, SimulationSummary};
 
 use crate::error::WorkerError;

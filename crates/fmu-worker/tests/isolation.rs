@@ -22,7 +22,9 @@ fn env_lock() -> std::sync::MutexGuard<'static, ()> {
 fn isolation() -> IsolationOptions {
     IsolationOptions {
         forward_output: false,
-        ..IsolationOptions::new(WorkerCommand::binary(env!("CARGO_BIN_EXE_tclrl-fmu-worker")))
+        ..IsolationOptions::new(WorkerCommand::binary(env!(
+            "CARGO_BIN_EXE_tclrl-fmu-worker"
+        )))
     }
 }
 
@@ -48,7 +50,10 @@ fn run_until_failure(sim: &mut IsolatedSimulator) -> (WorkerError, String) {
             .and_then(|_| sim.get(&[x], &mut out));
         if let Err(e) = r {
             let text = e.to_string();
-            let SimError::Simulation { source: Some(s), .. } = e else {
+            let SimError::Simulation {
+                source: Some(s), ..
+            } = e
+            else {
                 panic!("not a worker failure: {text}")
             };
             let w = *s.downcast::<WorkerError>().expect("a WorkerError");
@@ -82,7 +87,10 @@ fn assert_died(e: &WorkerError, want: impl Fn(&Death) -> bool, time: f64) {
         panic!("{e:?}")
     };
     assert!(want(death), "{death:?}");
-    assert!(fmu.contains("Faulty") && fmu.contains("faulty.fmu"), "{fmu}");
+    assert!(
+        fmu.contains("Faulty") && fmu.contains("faulty.fmu"),
+        "{fmu}"
+    );
     assert_eq!(call, "fmi2DoStep", "{e}");
     assert_eq!(*t, time, "{e}");
     assert!(
@@ -103,10 +111,21 @@ fn each_misbehaviour_ends_in_a_typed_error_naming_the_call_the_time_and_the_last
     let (e, text) = faulty("segv", 3, &isolation());
     assert_died(
         &e,
-        |d| matches!(d, Death::Signal { number: 11, name: "SIGSEGV" }),
+        |d| {
+            matches!(
+                d,
+                Death::Signal {
+                    number: 11,
+                    name: "SIGSEGV"
+                }
+            )
+        },
         1.0,
     );
-    assert!(text.contains("SIGSEGV") && text.contains("fmi2DoStep") && text.contains("t = 1"), "{text}");
+    assert!(
+        text.contains("SIGSEGV") && text.contains("fmi2DoStep") && text.contains("t = 1"),
+        "{text}"
+    );
 
     let (e, _) = faulty("exit0", 2, &isolation());
     assert_died(&e, |d| *d == Death::Exited { code: 0 }, 0.5);
@@ -180,7 +199,10 @@ fn an_isolated_fmu_gives_the_in_process_values_bit_for_bit() {
         sim.get(&[x], &mut out).unwrap();
         trace.push((sim.time(), out[0]));
         // An error of the model comes back as the same error.
-        let e = sim.set(&[x], &[1.0]).and_then(|()| sim.step(0.1)).unwrap_err();
+        let e = sim
+            .set(&[x], &[1.0])
+            .and_then(|()| sim.step(0.1))
+            .unwrap_err();
         trace.push((f64::NAN, e.to_string().len() as f64));
         traces.push(trace);
     }
@@ -200,13 +222,17 @@ fn a_worker_that_cannot_start_is_a_spawn_error() {
     let dir = tempfile::tempdir().unwrap();
     let fmu = common::faulty_fmu(dir.path());
     let options = IsolationOptions::new(WorkerCommand::binary("/nonexistent/tclrl-fmu-worker"));
-    let e = IsolatedSimulator::spawn(&fmu, &md(&fmu), &options).err().unwrap();
+    let e = IsolatedSimulator::spawn(&fmu, &md(&fmu), &options)
+        .err()
+        .unwrap();
     assert!(matches!(e, WorkerError::Spawn { .. }), "{e}");
     // A worker that cannot open the FMU says why.
     let missing = dir.path().join("gone.fmu");
     std::fs::copy(&fmu, &missing).unwrap();
     let description = md(&missing);
     std::fs::remove_file(&missing).unwrap();
-    let e = IsolatedSimulator::spawn(&missing, &description, &isolation()).err().unwrap();
+    let e = IsolatedSimulator::spawn(&missing, &description, &isolation())
+        .err()
+        .unwrap();
     assert!(e.to_string().contains("gone.fmu"), "{e}");
 }

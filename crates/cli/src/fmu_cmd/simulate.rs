@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use fmi2::simulation::{simulate_plan, OutputColumn, RecorderError};
 use fmi2::{
-    CsvRecorder, Fmu, InputTable, Interpolation, Recorder, SimulationEnd, SimulationOptions,
+    CsvRecorder, InputTable, Interpolation, Recorder, SimulationEnd, SimulationOptions,
     SimulationPlan, Value,
 };
 use outfile::AtomicFile;
@@ -94,6 +94,8 @@ pub struct FmuSimulateArgs {
     /// Output CSV (written only when the run completes).
     #[arg(long, visible_alias = "output-file")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub isolation: crate::isolation::IsolationArgs,
 }
 
 /// The CSV recorder, warning once per variable about NaN/Inf values.
@@ -152,12 +154,35 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         }
     });
 
-    let fmu = Fmu::open(&args.fmu).with_context(|| format!("opening {}", args.fmu.display()))?;
     let mut recorder = CliRecorder {
         csv: CsvRecorder::new(out),
     };
-    let result = simulate_plan(&fmu, &plan, options, &mut recorder);
-    drop(fmu);
+    let isolation = args.isolation.decide(archive.model_description())?;
+    let result = match isolation {
+        None => {
+            let fmu = crate::cache::open_fmu(&args.fmu)?;
+            simulate_plan(&fmu, &plan, options, &mut recorder).map_err(anyhow::Error::from)
+        }
+        Some(iso) => {
+            // The call log's writer, driven by the worker's trace lines.
+            let mut trace = options.call_logger.take();
+            let mut forward = |line: &str| {
+                if let Some(t) = trace.as_mut() {
+                    t(line)
+                }
+            };
+            fmu_worker::simulate_isolated(
+                &args.fmu,
+                &archive.model_description().model_name,
+                isolated_request(args),
+                &plan.columns,
+                &mut recorder,
+                Some(&mut forward),
+                &iso,
+            )
+            .map_err(anyhow::Error::from)
+        }
+    };
     // The call log is kept whether or not the run succeeded: it is how a
     // failure is understood.
     if let Some(CallLog::File(file)) = call_log {
@@ -186,6 +211,27 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The run's options as an isolated worker takes them (it reads the input
+/// file itself).
+fn isolated_request(args: &FmuSimulateArgs) -> fmu_worker::protocol::SimulateRequest {
+    fmu_worker::protocol::SimulateRequest {
+        start_time: args.start,
+        stop_time: args.stop,
+        step_size: args.step,
+        output_interval: args.output_interval,
+        relative_tolerance: args.relative_tolerance,
+        start_values: args.set.iter().chain(&args.start_values).cloned().collect(),
+        constant_inputs: args.input.clone(),
+        input_file: args.input_file.clone(),
+        interpolate: args.interpolate,
+        output_variables: args.output.clone(),
+        timeout_s: args.timeout,
+        debug_logging: args.debug_logging.clone(),
+        instance_name: Some("tclrl".into()),
+        trace_calls: args.fmi_logging.is_some(),
+    }
 }
 
 fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {

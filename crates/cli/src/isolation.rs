@@ -1,0 +1,86 @@
+//! `--isolate`, `--in-process`, `--step-timeout`: whether an FMU runs in a
+//! worker process of its own (the `fmu-worker` crate) and the factories of
+//! isolated simulators.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use agent::SimulatorFactory;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use fmu_worker::{IsolatedSimulator, IsolationOptions, WorkerCommand};
+use simulator::{SimError, Simulator};
+
+/// The hidden subcommand with which `tclrl` serves as its own worker.
+pub const WORKER_SUBCOMMAND: &str = "__fmu-worker";
+
+#[derive(Args, Clone, Debug, Default)]
+pub struct IsolationArgs {
+    /// Run each FMU instance in a worker process of its own: a crash, an
+    /// exit or a hang of the FMU becomes an error naming the FMU, the FMI
+    /// call, the time and its last messages, and an experiment keeps its
+    /// finished episodes for --resume. The default for FMUs not exported
+    /// by tclrl (see README, Security).
+    #[arg(long, conflicts_with = "in_process")]
+    pub isolate: bool,
+    /// Run the FMU in this process even when it is not one of tclrl's.
+    #[arg(long)]
+    pub in_process: bool,
+    /// With isolation, the longest time one exchange with the FMU (a step,
+    /// an initialisation, a reset) may take; past it the worker is killed
+    /// and the run fails naming the call. Implies --isolate.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "in_process")]
+    pub step_timeout: Option<f64>,
+}
+
+/// Whether `md` was exported by tclrl's own exporter (its generationTool).
+pub fn is_ours(md: &fmi2::ModelDescription) -> bool {
+    md.generation_tool
+        .as_deref()
+        .is_some_and(|t| t.starts_with("tclrl "))
+}
+
+impl IsolationArgs {
+    /// Isolation for the FMU described by `md`, or `None` to run it in
+    /// process: asked for (`--isolate`, `--step-timeout`), refused
+    /// (`--in-process`), else by default for FMUs that are not ours.
+    pub fn decide(&self, md: &fmi2::ModelDescription) -> Result<Option<IsolationOptions>> {
+        let step_timeout = match self.step_timeout {
+            None => None,
+            Some(s) if s > 0.0 && s.is_finite() => Some(
+                Duration::try_from_secs_f64(s).with_context(|| format!("--step-timeout {s}"))?,
+            ),
+            Some(s) => bail!("--step-timeout needs a number of seconds > 0, not {s}"),
+        };
+        let isolate = self.isolate || step_timeout.is_some() || (!self.in_process && !is_ours(md));
+        if !isolate {
+            return Ok(None);
+        }
+        let command = WorkerCommand::this_executable(&[WORKER_SUBCOMMAND])
+            .context("finding the tclrl executable to run FMU workers")?;
+        Ok(Some(IsolationOptions {
+            command,
+            step_timeout,
+            unpack_cache: Some(crate::cache::unpack_dir()),
+            forward_output: true,
+        }))
+    }
+}
+
+/// One isolated instance of the FMU at `path` per worker thread.
+pub fn isolated_factory(
+    path: &Path,
+    md: fmi2::ModelDescription,
+    options: IsolationOptions,
+) -> Box<SimulatorFactory> {
+    let path: PathBuf = path.to_path_buf();
+    Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
+        IsolatedSimulator::spawn(&path, &md, &options)
+            .map(|s| Box::new(s) as Box<dyn Simulator>)
+            .map_err(|e| SimError::Simulation {
+                time: 0.0,
+                message: e.to_string(),
+                source: Some(Box::new(e)),
+            })
+    })
+}
