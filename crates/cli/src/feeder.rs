@@ -71,33 +71,35 @@ pub fn export(args: &ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// The project root: the current directory if it holds the feeder model,
-/// else the workspace this binary was built from.
-pub fn project_root() -> PathBuf {
-    if Path::new(FEEDER_SOURCE).exists() {
-        return PathBuf::from(".");
-    }
-    let built_from = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    if built_from.join(FEEDER_SOURCE).exists() {
-        return built_from;
-    }
-    PathBuf::from(".")
+/// The feeder's Modelica source as built into this binary: what an
+/// installed `tclrl` exports when it runs outside the project.
+pub const EMBEDDED_FEEDER_SOURCE: &str = include_str!("../../../modelica/TCLGrid.mo");
+
+/// The project this run is in: the current directory or the nearest of its
+/// ancestors holding the feeder model (`modelica/TCLGrid.mo`). Never the
+/// directory the binary was built from: an installed binary run elsewhere
+/// has no project and uses the user cache.
+pub fn project_root() -> Option<PathBuf> {
+    let cwd = std::env::current_dir().ok()?;
+    cwd.ancestors()
+        .find(|d| d.join(FEEDER_SOURCE).is_file())
+        .map(Path::to_path_buf)
 }
 
-/// Path of the feeder FMU, exported afresh from the Modelica source when it
-/// is missing or older than the source.
+/// Path of the feeder FMU. Inside the project: `fmus/Feeder.fmu`, exported
+/// afresh from `modelica/TCLGrid.mo` when it is missing, older than the
+/// source or made by another exporter version. Outside: the user cache's
+/// export of the source built into this binary (see
+/// [`crate::env_cmd::cached_export`]), keyed by the source and the binary.
 pub fn ensure_feeder_fmu(quiet: bool) -> Result<PathBuf> {
-    let root = project_root();
+    let Some(root) = project_root() else {
+        return cached_embedded_feeder(quiet);
+    };
     let source = root.join(FEEDER_SOURCE);
     let fmu = root.join(FEEDER_FMU);
-    if !source.exists() {
-        anyhow::bail!(
-            "cannot find {} (run tclrl from the repository root, or pass --fmu)",
-            FEEDER_SOURCE
-        );
-    }
+    let exporter = fmu_codegen::BuildOptions::default().generation_tool;
     let stale = match (modified(&fmu), modified(&source)) {
-        (Some(f), Some(s)) => f < s,
+        (Some(f), Some(s)) => f < s || generation_tool(&fmu).as_deref() != Some(exporter.as_str()),
         _ => true,
     };
     if stale {
@@ -119,6 +121,27 @@ pub fn ensure_feeder_fmu(quiet: bool) -> Result<PathBuf> {
         }
     }
     Ok(fmu)
+}
+
+/// The exporter recorded in an FMU (`None` if it cannot be read).
+fn generation_tool(fmu: &Path) -> Option<String> {
+    fmi2::FmuArchive::read(fmu)
+        .ok()?
+        .model_description()
+        .generation_tool
+        .clone()
+}
+
+/// The embedded feeder source, written to the user cache (`feeder/`), and
+/// its FMU exported there once.
+fn cached_embedded_feeder(quiet: bool) -> Result<PathBuf> {
+    let source = crate::cache::cache_dir().join("feeder").join("TCLGrid.mo");
+    let current = std::fs::read_to_string(&source).ok();
+    if current.as_deref() != Some(EMBEDDED_FEEDER_SOURCE) {
+        outfile::write_atomic(&source, EMBEDDED_FEEDER_SOURCE.as_bytes())
+            .with_context(|| format!("writing {}", source.display()))?;
+    }
+    crate::env_cmd::cached_export(&source, FEEDER_CLASS, quiet)
 }
 
 fn modified(path: &Path) -> Option<std::time::SystemTime> {
