@@ -589,3 +589,64 @@ fn inside_a_project_an_fmu_of_another_exporter_is_stale_and_re_exported() {
     let again = run_in(&project.join("sub"), &h.join("cache"), &args);
     assert!(!stderr(&again).contains("exported"), "{}", stderr(&again));
 }
+
+/// Whether process `pid` has ended (gone, or a zombie nobody reaped).
+fn ended(pid: &str) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+    }
+}
+
+#[test]
+fn ctrl_c_during_a_hung_fmu_call_ends_the_worker_and_leaves_nothing_in_the_temp_dir() {
+    let home = tempfile::tempdir().unwrap();
+    let h = home.path();
+    let env = faulty_env(h);
+    std::fs::create_dir_all(h.join("tmp")).unwrap();
+    let out = h.join("d");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tclrl"))
+        .args(refs(&train_env(&env, &out, &["--isolate"])))
+        .current_dir(root())
+        .env("TCLRL_CACHE_DIR", h.join("cache"))
+        .env("TMPDIR", h.join("tmp"))
+        .env("FAULTY_FMU_FAULT", "hang")
+        .env("FAULTY_FMU_AT_STEP", "150")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id().to_string();
+    // Wait for the worker to be in the hung call (repeat 2 started).
+    let started = std::time::Instant::now();
+    while !out.join("partial/repeat_001.json").exists() {
+        assert!(started.elapsed() < std::time::Duration::from_secs(30));
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let pgrep = Command::new("pgrep").args(["-P", &pid]).output().unwrap();
+    let workers: Vec<String> = String::from_utf8_lossy(&pgrep.stdout)
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    assert_eq!(workers.len(), 1, "{workers:?}");
+    // SIGINT to tclrl alone (a terminal's Ctrl-C would reach the worker too).
+    let kill = Command::new("kill").args(["-INT", &pid]).status().unwrap();
+    assert!(kill.success());
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(child.wait().unwrap().signal(), Some(2));
+    let started = std::time::Instant::now();
+    while !ended(&workers[0]) {
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(5),
+            "the worker outlived tclrl"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(leftovers(h).is_empty(), "{:?}", leftovers(h));
+    // The finished repeats are kept, and the run resumes.
+    let resumed = ok(h, &refs(&train_env(&env, &out, &["--resume"])));
+    assert!(stderr(&resumed).contains("repeat 1: finished, reused"));
+}
