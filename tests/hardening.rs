@@ -107,6 +107,38 @@ fn outputs_refuse_a_fifo_and_leave_it_in_place_and_follow_a_symlink() {
     assert!(err.contains("pipe.fmu") && err.contains("FIFO"), "{err}");
     assert_still_fifo(&fifo_fmu);
 
+    // A device node of our own (a null device, as in the report: the
+    // system's /dev/null was replaced): refused, left a device. Creating
+    // one needs CAP_MKNOD (root, as in CI's container); skipped without it.
+    let dev = h.join("null");
+    let made = Command::new("mknod")
+        .arg(&dev)
+        .args(["c", "1", "3"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if made {
+        let err = fails(
+            h,
+            &[
+                "fmu",
+                "simulate",
+                s(&fmu),
+                "--stop",
+                "2",
+                "--step",
+                "1",
+                "--out",
+                s(&dev),
+            ],
+            &[],
+        );
+        assert!(err.contains("character device"), "{err}");
+        let t = std::fs::symlink_metadata(&dev).unwrap().file_type();
+        assert!(t.is_char_device(), "{t:?}");
+    } else {
+        eprintln!("mknod not permitted: the device case is left to crates/outfile");
+    }
+
     // A symlink to a regular file: written through, and still a link.
     let real = h.join("real.csv");
     std::fs::write(&real, "old").unwrap();

@@ -280,10 +280,33 @@ mod tests {
     }
 
     #[test]
-    fn a_character_device_is_refused() {
-        // /dev/null is only inspected, never written: the check refuses first.
-        let e = resolve_target(Path::new("/dev/null")).unwrap_err();
-        assert!(matches!(e, OutputError::SpecialFile { kind, .. } if kind == "character device"));
+    fn a_character_device_is_refused_and_left_in_place() {
+        // A null device of our own in the temp dir (the system's is never
+        // touched); creating one needs CAP_MKNOD, as root in a container.
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("null");
+        let made = std::process::Command::new("mknod")
+            .arg(&p)
+            .args(["c", "1", "3"])
+            .status()
+            .is_ok_and(|s| s.success());
+        if !made {
+            // Without the privilege: the same check, on the system's node,
+            // which is only inspected, never written.
+            let e = resolve_target(Path::new("/dev/null")).unwrap_err();
+            assert!(
+                matches!(e, OutputError::SpecialFile { kind, .. } if kind == "character device")
+            );
+            return;
+        }
+        let e = write_atomic(&p, b"x").unwrap_err();
+        assert!(
+            matches!(e, OutputError::SpecialFile { kind, .. } if kind == "character device"),
+            "{e}"
+        );
+        let t = std::fs::symlink_metadata(&p).unwrap().file_type();
+        assert!(t.is_char_device(), "the device node was replaced: {t:?}");
+        assert!(leftovers(d.path()).is_empty());
     }
 
     #[test]
