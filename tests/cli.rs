@@ -259,6 +259,106 @@ fn a_feeder_of_another_size_exported_with_param_runs_on_the_fmu_backend() {
     }
 }
 
+/// The feeder settings of baseline/sweep/train are the paper's, for 20
+/// TCLs; on a feeder of another size (an FMU exported with --param n=...,
+/// or the native model with --tcls) the reference power and the power bins
+/// scale with n, and both backends give the same episodes. A model that is
+/// not a feeder is refused with a pointer to --env.
+#[test]
+fn experiments_on_a_feeder_of_another_size_scale_the_reference_and_agree_across_backends() {
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = dir.path().join("Feeder40.fmu");
+    let mo = common::root().join("modelica/TCLGrid.mo");
+    tclrl_ok(&[
+        "export",
+        mo.to_str().unwrap(),
+        "--model",
+        "TCLGrid.Feeder",
+        "--param",
+        "n=40",
+        "-o",
+        fmu.to_str().unwrap(),
+    ]);
+    let mut mse = Vec::new();
+    for backend in ["fmu", "native"] {
+        let out = dir.path().join(format!("train-{backend}"));
+        let mut args = vec![
+            "train",
+            "--backend",
+            backend,
+            "--set",
+            "repeats=1",
+            "--set",
+            "train_episodes=3",
+            "--set",
+            "test_episodes=2",
+            "--set",
+            "competing.select_episodes=2",
+            "--threads",
+            "1",
+            "--seed",
+            "5",
+            "-q",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if backend == "fmu" {
+            args.extend(["--fmu", fmu.to_str().unwrap()]);
+        } else {
+            args.extend(["--tcls", "40"]);
+        }
+        tclrl_ok(&args);
+        let traj = std::fs::read_dir(&out)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| {
+                p.file_name()
+                    .unwrap()
+                    .to_string_lossy()
+                    .starts_with("trajectory")
+            })
+            .expect("a trajectory file");
+        // 0.06 p.u. per TCL: 2.4 for 40 (1.2 for the paper's 20)
+        let p_ref = column(&traj, "P_ref");
+        assert!((p_ref[0] - 2.4).abs() < 1e-12, "{backend}: {p_ref:?}");
+        let episodes = out.join("episodes.csv");
+        mse.push(column(&episodes, "mse"));
+    }
+    assert_eq!(mse[0].len(), mse[1].len());
+    for (f, n) in mse[0].iter().zip(&mse[1]) {
+        assert!((f - n).abs() <= 1e-6 * n.abs().max(1e-3), "{f} vs {n}");
+    }
+    // --tcls is the native backend's
+    let out = tclrl(&[
+        "baseline",
+        "--backend",
+        "fmu",
+        "--fmu",
+        fmu.to_str().unwrap(),
+        "--tcls",
+        "40",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--tcls is for the native backend"));
+    // not a feeder
+    let fixture = common::fixture_fmu(dir.path(), "first_order", &[], |x| x);
+    let out = tclrl(&[
+        "baseline",
+        "--backend",
+        "fmu",
+        "--fmu",
+        fixture.to_str().unwrap(),
+        "--out",
+        dir.path().join("not-a-feeder").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not a feeder") && err.contains("--env"),
+        "{err}"
+    );
+}
+
 /// An FMU from "another tool": the importer's hand-written C fixture
 /// (compiled here with the system C compiler, packaged with its committed
 /// modelDescription.xml), stepped by `tclrl fmu simulate` with parameters

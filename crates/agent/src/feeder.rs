@@ -8,12 +8,15 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::discretize::Binning;
+use crate::discretize::{Binning, EqualWidthBins};
 use crate::error::AgentError;
 use crate::spec::{BinSpec, DoneEnds, EnvSpec, ParamValue, ResetChoice};
 
 /// `examples/feeder/env.toml`, the base of every translation.
 pub const FEEDER_ENV_TOML: &str = include_str!("../../../examples/feeder/env.toml");
+
+/// The number of TCLs the feeder settings are given for (the paper's).
+pub const PAPER_TCLS: usize = 20;
 
 /// The feeder's environment file as shipped.
 pub fn feeder_env() -> EnvSpec {
@@ -208,12 +211,64 @@ pub fn bin_spec(b: &Binning) -> BinSpec {
     }
 }
 
+/// `binning` with its fixed bounds (equal width) scaled by `factor`.
+fn scaled_binning(binning: &Binning, factor: f64) -> Binning {
+    match binning {
+        Binning::EqualWidth(e) if factor != 1.0 => Binning::EqualWidth(EqualWidthBins {
+            lo: e.lo * factor,
+            hi: e.hi * factor,
+            n: e.n,
+        }),
+        b => b.clone(),
+    }
+}
+
+/// The history binning of data-driven strategies (the paper's default
+/// equal-width bins) for a feeder of `n_tcl` TCLs.
+pub fn history_binning(n_tcl: usize) -> Binning {
+    scaled_binning(
+        &Binning::EqualWidth(EqualWidthBins::default()),
+        tcl_factor(n_tcl),
+    )
+}
+
+/// `n_tcl / 20`: the settings of this module are the paper's, for 20 TCLs.
+fn tcl_factor(n_tcl: usize) -> f64 {
+    n_tcl as f64 / PAPER_TCLS as f64
+}
+
 impl EnvConfig {
+    /// The same episodes as an environment file for the paper's 20 TCLs
+    /// (see [`EnvConfig::to_spec_for`]).
+    pub fn to_spec(&self, seed: u64, binning: &Binning) -> Result<EnvSpec, AgentError> {
+        self.to_spec_for(seed, binning, PAPER_TCLS)
+    }
+
     /// The same episodes as an environment file (the base is
     /// `examples/feeder/env.toml`), observing `P_ref` (levels of the RPL
-    /// profile) and `P_total` binned by `binning`.
-    pub fn to_spec(&self, seed: u64, binning: &Binning) -> Result<EnvSpec, AgentError> {
+    /// profile) and `P_total` binned by `binning`, on a feeder of `n_tcl`
+    /// TCLs.
+    ///
+    /// The reference powers and equal-width APL bins of these settings are
+    /// the paper's, for 20 TCLs; on a feeder of another size they are
+    /// scaled by `n_tcl / 20` (our choice: the same reference per TCL,
+    /// 0.06 p.u., as `modelica/TCLGrid.mo`'s default, and the same relative
+    /// bins). At 20 TCLs nothing is scaled. An environment file (`--env`)
+    /// takes every value as written instead.
+    pub fn to_spec_for(
+        &self,
+        seed: u64,
+        binning: &Binning,
+        n_tcl: usize,
+    ) -> Result<EnvSpec, AgentError> {
         self.validate()?;
+        if n_tcl == 0 {
+            return Err(AgentError::InvalidConfig(
+                "the feeder settings need a feeder with at least one TCL".into(),
+            ));
+        }
+        let factor = tcl_factor(n_tcl);
+        let scale = |x: f64| if n_tcl == PAPER_TCLS { x } else { x * factor };
         let mut s = feeder_env();
         s.seed = seed;
         s.reset = ResetChoice::Reset;
@@ -230,6 +285,11 @@ impl EnvConfig {
             params.insert("tcl*.u".to_string(), ParamValue::Number(0.0));
         }
         for (name, value) in self.rpl_parameters() {
+            let value = if name == "t_ref_step" {
+                value
+            } else {
+                scale(value)
+            };
             params.insert(name.to_string(), ParamValue::Number(value));
         }
         for (name, &value) in &self.parameters {
@@ -240,8 +300,15 @@ impl EnvConfig {
             s.randomize.clear();
         }
         s.action[0].values = self.actions.clone();
-        s.observation[0].levels = Some(self.rpl.levels());
-        s.observation[1].bins = Some(bin_spec(binning));
+        s.observation[0].levels = Some(self.rpl.levels().into_iter().map(scale).collect());
+        if n_tcl != PAPER_TCLS {
+            s.observation[1].history_bins = Some(bin_spec(&history_binning(n_tcl)));
+        }
+        s.observation[1].bins = Some(bin_spec(&if n_tcl == PAPER_TCLS {
+            binning.clone()
+        } else {
+            scaled_binning(binning, factor)
+        }));
         s.episode.reward_on_done = Some(self.overshoot_reward);
         s.episode.done_ends = match self.termination {
             Termination::TrainingOnly => DoneEnds::Training,
@@ -282,5 +349,52 @@ mod tests {
         assert_eq!(det.parameters["tcl*.theta_a"], ParamValue::Number(30.0));
         assert_eq!(det.parameters["t_ref_step"], ParamValue::Number(100.0));
         assert_eq!(det.observation[0].levels, Some(vec![1.4, 1.1]));
+    }
+
+    #[test]
+    fn settings_for_another_feeder_size_scale_references_and_power_bins_by_n_over_20() {
+        let cfg = EnvConfig {
+            rpl: RplProfile::StepDown {
+                high: 1.4,
+                low: 1.1,
+            },
+            ..EnvConfig::default()
+        };
+        let paper = cfg.to_spec(0, &Binning::default()).unwrap();
+        assert_eq!(paper, cfg.to_spec_for(0, &Binning::default(), 20).unwrap());
+        let big = cfg.to_spec_for(0, &Binning::default(), 200).unwrap();
+        let num = |s: &EnvSpec, k: &str| match &s.parameters[k] {
+            ParamValue::Number(x) => *x,
+            other => panic!("{k}: {other:?}"),
+        };
+        for name in ["P_ref_height", "P_ref_step"] {
+            assert!(
+                (num(&big, name) - 10.0 * num(&paper, name)).abs() < 1e-12,
+                "{name}"
+            );
+        }
+        // the time of the step is not a power
+        assert_eq!(num(&big, "t_ref_step"), num(&paper, "t_ref_step"));
+        assert_eq!(big.observation[0].levels, Some(vec![14.0, 11.0]));
+        assert_eq!(
+            big.observation[1].bins,
+            Some(BinSpec::EqualWidth {
+                lo: 1.0,
+                hi: 17.0,
+                n: 100
+            })
+        );
+        assert_eq!(
+            big.observation[1].history_bins,
+            Some(BinSpec::EqualWidth {
+                lo: 1.0,
+                hi: 17.0,
+                n: 100
+            })
+        );
+        // data-driven binnings have no fixed bounds to scale
+        let fd = cfg.to_spec_for(0, &Binning::FreedmanDiaconis, 200).unwrap();
+        assert_eq!(fd.observation[1].bins, Some(BinSpec::FreedmanDiaconis));
+        assert!(cfg.to_spec_for(0, &Binning::default(), 0).is_err());
     }
 }

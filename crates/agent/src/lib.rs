@@ -89,12 +89,12 @@ pub use discretize::{
 pub use env::{Compiled, Env, StepResult, Trajectory};
 pub use error::AgentError;
 pub use experiment::{
-    paper_constant_ks, run_baseline, run_baseline_env, run_sweep, run_sweep_env, run_train,
-    run_train_env, BaselineConfig, CompetingConfig, CompetingSummary, HistorySource, KStats,
-    NoProgress, Progress, RepeatSummary, RunContext, SimulatorFactory, SweepConfig, SweepSummary,
-    TrainConfig, TrainSummary,
+    feeder_size, paper_constant_ks, run_baseline, run_baseline_env, run_sweep, run_sweep_env,
+    run_train, run_train_env, BaselineConfig, CompetingConfig, CompetingSummary, HistorySource,
+    KStats, NoProgress, Progress, RepeatSummary, RunContext, SimulatorFactory, SweepConfig,
+    SweepSummary, TrainConfig, TrainSummary,
 };
-pub use feeder::{EnvConfig, InitMode, RplProfile, Termination};
+pub use feeder::{EnvConfig, InitMode, RplProfile, Termination, PAPER_TCLS};
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};
 pub use spec::EnvSpec;

@@ -26,6 +26,11 @@ pub struct ExperimentArgs {
     /// in place of the file's model.
     #[arg(long)]
     pub fmu: Option<PathBuf>,
+    /// Number of TCLs of the native feeder (default 20, the paper's). The
+    /// reference powers and power bins of the settings, given for 20 TCLs,
+    /// scale with it (as they do with an FMU exported with --param n=...).
+    #[arg(long, conflicts_with = "env", value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub tcls: Option<u32>,
     /// An environment file (any FMU as an environment; see `tclrl env template`).
     /// Its [train], [sweep], [baseline] and [qlearning] tables hold the settings.
     #[arg(long, conflicts_with = "config")]
@@ -123,11 +128,12 @@ impl Progress for Bars {
 
 /// One backend instance per worker: the native model, or an instance of the
 /// (shared, opened once) FMU.
-pub fn factory(kind: BackendKind, fmu: Option<fmi2::Fmu>) -> Box<SimulatorFactory> {
+/// The native feeder has `n_tcl` TCLs.
+pub fn factory(kind: BackendKind, fmu: Option<fmi2::Fmu>, n_tcl: usize) -> Box<SimulatorFactory> {
     match (kind, fmu) {
         (BackendKind::Fmu, Some(fmu)) => fmu_factory(fmu),
-        _ => Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
-            Ok(Box::new(NativeFeeder::new(20)))
+        _ => Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
+            Ok(Box::new(NativeFeeder::new(n_tcl)))
         }),
     }
 }
@@ -223,8 +229,11 @@ where
         .clone()
         .unwrap_or_else(|| Path::new("results").join(name));
     let backend = args.backend.unwrap_or(BackendKind::Native);
+    if args.tcls.is_some() && backend == BackendKind::Fmu {
+        bail!("--tcls is for the native backend; the FMU backend takes its number of TCLs from the FMU (export one with --param n=...)");
+    }
     let fmu = open_fmu(backend, args.fmu.as_deref(), args.quiet)?;
-    let factory = factory(backend, fmu);
+    let factory = factory(backend, fmu, args.tcls.map_or(20, |n| n as usize));
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
@@ -421,7 +430,7 @@ fn length_report(s: &agent::TrainSummary) -> Option<String> {
 
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
     let fmu = open_fmu(args.backend, args.fmu.as_deref(), args.quiet)?;
-    let factory = factory(args.backend, fmu);
+    let factory = factory(args.backend, fmu, agent::PAPER_TCLS);
     let bars = Bars::new();
     let opts = paper::ReproduceOptions {
         quick: args.quick,

@@ -5,9 +5,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::discretize::{Binning, EqualWidthBins};
+use crate::discretize::Binning;
 use crate::error::AgentError;
-use crate::feeder::{bin_spec, EnvConfig};
+use crate::feeder::{bin_spec, history_binning, EnvConfig, PAPER_TCLS};
 use crate::qlearn::QLearnerConfig;
 use crate::spec::{ActionValue, CompetingSpec, EnvSpec, HistorySpec, TrainSpec};
 
@@ -189,9 +189,17 @@ fn scalars(ks: &[f64]) -> Vec<ActionValue> {
 }
 
 impl BaselineConfig {
-    /// The same run as an environment file.
+    /// The same run as an environment file (for the paper's 20 TCLs).
     pub fn to_spec(&self) -> Result<EnvSpec, AgentError> {
-        let mut s = self.env.to_spec(self.seed, &Binning::default())?;
+        self.to_spec_for(PAPER_TCLS)
+    }
+
+    /// The same run as an environment file for a feeder of `n_tcl` TCLs
+    /// (see [`EnvConfig::to_spec_for`]).
+    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, AgentError> {
+        let mut s = self
+            .env
+            .to_spec_for(self.seed, &Binning::default(), n_tcl)?;
         s.baseline.action = [("k_in".to_string(), 0.0)].into();
         s.baseline.episodes = self.episodes;
         Ok(s)
@@ -199,9 +207,17 @@ impl BaselineConfig {
 }
 
 impl SweepConfig {
-    /// The same run as an environment file.
+    /// The same run as an environment file (for the paper's 20 TCLs).
     pub fn to_spec(&self) -> Result<EnvSpec, AgentError> {
-        let mut s = self.env.to_spec(self.seed, &Binning::default())?;
+        self.to_spec_for(PAPER_TCLS)
+    }
+
+    /// The same run as an environment file for a feeder of `n_tcl` TCLs
+    /// (see [`EnvConfig::to_spec_for`]).
+    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, AgentError> {
+        let mut s = self
+            .env
+            .to_spec_for(self.seed, &Binning::default(), n_tcl)?;
         s.sweep.values = scalars(&self.ks);
         s.sweep.episodes = self.episodes;
         s.sweep.evaluate_episodes = self.evaluate_episodes;
@@ -210,13 +226,18 @@ impl SweepConfig {
 }
 
 impl TrainConfig {
-    /// The same run as an environment file.
+    /// The same run as an environment file (for the paper's 20 TCLs).
     pub fn to_spec(&self) -> Result<EnvSpec, AgentError> {
+        self.to_spec_for(PAPER_TCLS)
+    }
+
+    /// The same run as an environment file for a feeder of `n_tcl` TCLs
+    /// (see [`EnvConfig::to_spec_for`]).
+    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, AgentError> {
         self.validate()?;
-        let mut s = self.env.to_spec(self.seed, &self.binning)?;
+        let mut s = self.env.to_spec_for(self.seed, &self.binning, n_tcl)?;
         s.qlearning = self.qlearning.clone();
-        s.observation[1].history_bins =
-            Some(bin_spec(&Binning::EqualWidth(EqualWidthBins::default())));
+        s.observation[1].history_bins = Some(bin_spec(&history_binning(n_tcl)));
         s.baseline.action = [("k_in".to_string(), 0.0)].into();
         s.train = TrainSpec {
             repeats: self.repeats,

@@ -37,6 +37,25 @@ pub use train::{run_train, run_train_env};
 /// Makes one simulator instance; called once per worker.
 pub type SimulatorFactory = dyn Fn() -> Result<Box<dyn Simulator>, SimError> + Sync;
 
+/// The number of TCLs of the feeder `factory` makes (its stochastic
+/// parameters `tcl*.u`, which the feeder settings draw), for the feeder configs of `tclrl baseline|sweep|train`,
+/// whose reference powers and bins are given for the paper's 20 TCLs and
+/// scale with the feeder's size. The probe instance is dropped before the
+/// workers make theirs (models that allow one instance per process).
+pub fn feeder_size(factory: &SimulatorFactory) -> Result<usize, AgentError> {
+    let sim = factory()?;
+    let n = sim.variables().expand("tcl*.u").len();
+    if n == 0 {
+        return Err(AgentError::InvalidConfig(format!(
+            "the model ({}) has no TCL parameters `tcl*.u`, so it is not a feeder; \
+             the feeder settings of baseline/sweep/train do not apply to it: \
+             describe it in an environment file and pass --env (see `tclrl env template`)",
+            sim.model_name()
+        )));
+    }
+    Ok(n)
+}
+
 /// Progress reporting hook (the CLI plugs a progress bar in). Counts episodes.
 pub trait Progress: Sync {
     fn start(&self, label: &str, total: u64);

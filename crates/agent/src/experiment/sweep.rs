@@ -13,7 +13,9 @@ use crate::stats::Stats;
 
 use super::artifacts;
 use super::runner::{constant_episode, Episode, Workers};
-use super::{BaselineConfig, ConfigFile, KStats, RunContext, SweepConfig, SweepSummary};
+use super::{
+    feeder_size, BaselineConfig, ConfigFile, KStats, RunContext, SweepConfig, SweepSummary,
+};
 
 /// Seed of constant-action episode `e` (shared by baseline, sweep and
 /// selection, so all constant actions are compared on the same realisations).
@@ -282,7 +284,7 @@ pub fn run_sweep_env(spec: &EnvSpec, ctx: &RunContext) -> Result<SweepSummary, A
 
 /// The uncontrolled feeder (paper's "baseline"): k = 0 on `episodes` episodes.
 pub fn run_baseline(cfg: &BaselineConfig, ctx: &RunContext) -> Result<SweepSummary, AgentError> {
-    let spec = cfg.to_spec()?;
+    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
     sweep_core(
         SweepRun {
             label: "baseline",
@@ -298,7 +300,7 @@ pub fn run_baseline(cfg: &BaselineConfig, ctx: &RunContext) -> Result<SweepSumma
 
 /// Constant-k sweep of the feeder and the competing approach.
 pub fn run_sweep(cfg: &SweepConfig, ctx: &RunContext) -> Result<SweepSummary, AgentError> {
-    let spec = cfg.to_spec()?;
+    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
     sweep_core(
         SweepRun {
             label: "sweep",

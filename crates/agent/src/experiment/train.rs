@@ -25,7 +25,8 @@ use super::sweep::{
     constant_grid, k_column, kstats, metrics, select_constant, trajectories, ConstantSelection,
 };
 use super::{
-    CompetingSummary, ConfigFile, Progress, RepeatSummary, RunContext, TrainConfig, TrainSummary,
+    feeder_size, CompetingSummary, ConfigFile, Progress, RepeatSummary, RunContext, TrainConfig,
+    TrainSummary,
 };
 
 /// Seed of Q-learning test episode `e`: the same test set for every repeat.
@@ -515,6 +516,6 @@ pub fn run_train_env(spec: &EnvSpec, ctx: &RunContext) -> Result<TrainSummary, A
 /// plus, when configured, the competing approach and the baseline on the
 /// same test episodes.
 pub fn run_train(cfg: &TrainConfig, ctx: &RunContext) -> Result<TrainSummary, AgentError> {
-    let spec = cfg.to_spec()?;
+    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
     train_core(&spec, ctx, cfg)
 }
