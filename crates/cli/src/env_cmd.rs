@@ -76,7 +76,7 @@ impl Model {
     /// What this model is, for a run's fingerprint.
     pub fn identity(&self) -> Result<agent::SimulatorIdentity> {
         match self {
-            Model::Native => Ok(crate::experiments::native_identity()),
+            Model::Native => Ok(crate::experiments::native_identity(agent::PAPER_TCLS)),
             Model::Fmu { path, md, .. } => crate::experiments::fmu_identity(path, md),
         }
     }

@@ -27,6 +27,11 @@ pub struct ExperimentArgs {
     /// in place of the file's model.
     #[arg(long)]
     pub fmu: Option<PathBuf>,
+    /// Number of TCLs of the native feeder (default 20, the paper's). The
+    /// reference powers and power bins of the settings, given for 20 TCLs,
+    /// scale with it (as they do with an FMU exported with --param n=...).
+    #[arg(long, conflicts_with = "env", value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub tcls: Option<u32>,
     /// An environment file (any FMU as an environment; see `tclrl env template`).
     /// Its [train], [sweep], [baseline] and [qlearning] tables hold the settings.
     #[arg(long, conflicts_with = "config")]
@@ -111,10 +116,11 @@ fn mode(resume: bool, overwrite: bool) -> agent::Mode {
 
 /// The native feeder's identity in a run's fingerprint (the model is this
 /// workspace's `tcl-model`, of the workspace's version).
-pub fn native_identity() -> agent::SimulatorIdentity {
+pub fn native_identity(n_tcl: usize) -> agent::SimulatorIdentity {
     agent::SimulatorIdentity::new("native-feeder")
         .with("crate", "tcl-model")
         .with("version", env!("CARGO_PKG_VERSION"))
+        .with("tcls", n_tcl.to_string())
 }
 
 /// An FMU's identity in a run's fingerprint: its GUID, its model and the
@@ -192,19 +198,21 @@ impl Progress for Bars {
 }
 
 /// The feeder's simulator on `kind` (one instance per worker: the native
-/// model, or an instance of the FMU, opened once) and its identity.
+/// model with `n_tcl` TCLs, or an instance of the FMU, opened once, in
+/// process or isolated) and its identity.
 pub fn feeder_model(
     kind: BackendKind,
     fmu_path: Option<&Path>,
+    n_tcl: usize,
     quiet: bool,
     isolation: &crate::isolation::IsolationArgs,
 ) -> Result<(Box<SimulatorFactory>, agent::SimulatorIdentity)> {
     match kind {
         BackendKind::Native => Ok((
-            Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
-                Ok(Box::new(NativeFeeder::new(20)))
+            Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
+                Ok(Box::new(NativeFeeder::new(n_tcl)))
             }),
-            native_identity(),
+            native_identity(n_tcl),
         )),
         BackendKind::Fmu => {
             let path = match fmu_path {
@@ -309,8 +317,16 @@ where
         .clone()
         .unwrap_or_else(|| Path::new("results").join(name));
     let backend = args.backend.unwrap_or(BackendKind::Native);
-    let (factory, simulator) =
-        feeder_model(backend, args.fmu.as_deref(), args.quiet, &args.isolation)?;
+    if args.tcls.is_some() && backend == BackendKind::Fmu {
+        bail!("--tcls is for the native backend; the FMU backend takes its number of TCLs from the FMU (export one with --param n=...)");
+    }
+    let (factory, simulator) = feeder_model(
+        backend,
+        args.fmu.as_deref(),
+        args.tcls.map_or(20, |n| n as usize),
+        args.quiet,
+        &args.isolation,
+    )?;
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
@@ -515,6 +531,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
     let (factory, simulator) = feeder_model(
         args.backend,
         args.fmu.as_deref(),
+        agent::PAPER_TCLS,
         args.quiet,
         &args.isolation,
     )?;

@@ -24,7 +24,9 @@ use super::runner::{q_episode, Worker, Workers};
 use super::sweep::{
     constant_grid, k_column, metrics, select_constant, trajectories, ConstantSelection,
 };
-use super::{CompetingSummary, ConfigFile, RepeatSummary, RunContext, TrainConfig, TrainSummary};
+use super::{
+    feeder_size, CompetingSummary, ConfigFile, RepeatSummary, RunContext, TrainConfig, TrainSummary,
+};
 
 /// Seed of Q-learning test episode `e`: the same test set for every repeat.
 fn test_seed(master: u64, e: usize) -> u64 {
@@ -702,6 +704,6 @@ pub fn run_train_env(spec: &EnvSpec, ctx: &RunContext) -> Result<TrainSummary, A
 /// plus, when configured, the competing approach and the baseline on the
 /// same test episodes.
 pub fn run_train(cfg: &TrainConfig, ctx: &RunContext) -> Result<TrainSummary, AgentError> {
-    let spec = cfg.to_spec()?;
+    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
     train_core(&spec, ctx, cfg)
 }
