@@ -19,14 +19,11 @@
 //! in exmex's `{...}` variable syntax before parsing); anything else in
 //! braces: `{der(theta)}`.
 
+use std::str::FromStr;
 use std::sync::LazyLock;
 
 use exmex::{BinOp, Express, FlatEx, MakeOperators, Operator};
 use regex::Regex;
-
-/// Our operator table (see the module docs).
-#[derive(Clone, Debug)]
-pub struct Ops;
 
 #[inline]
 fn pow(a: f64, b: f64) -> f64 {
@@ -48,74 +45,275 @@ fn truth(x: bool) -> f64 {
     }
 }
 
-fn bin<'a>(repr: &'a str, prio: i64, apply: fn(f64, f64) -> f64) -> Operator<'a, f64> {
-    Operator::make_bin(
-        repr,
-        BinOp {
-            apply,
-            prio,
-            // Never reordered: equal priorities apply left to right.
-            is_commutative: false,
-        },
-    )
+/// The binary operators of the table: one definition of the arithmetic,
+/// shared by exmex's evaluator and our compiled programs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BinKind {
+    Pow,
+    Mul,
+    Div,
+    Add,
+    Sub,
+    Lt,
+    Le,
+    Gt,
+    Ge,
+    Eq,
+    Ne,
+    And,
+    Or,
+    Min,
+    Max,
+    Atan2,
 }
+
+impl BinKind {
+    #[inline(always)]
+    fn apply(self, a: f64, b: f64) -> f64 {
+        match self {
+            BinKind::Pow => pow(a, b),
+            BinKind::Mul => a * b,
+            BinKind::Div => a / b,
+            BinKind::Add => a + b,
+            BinKind::Sub => a - b,
+            BinKind::Lt => truth(a < b),
+            BinKind::Le => truth(a <= b),
+            BinKind::Gt => truth(a > b),
+            BinKind::Ge => truth(a >= b),
+            BinKind::Eq => truth(a == b),
+            BinKind::Ne => truth(a != b),
+            BinKind::And => truth(a != 0.0 && b != 0.0),
+            BinKind::Or => truth(a != 0.0 || b != 0.0),
+            BinKind::Min => a.min(b),
+            BinKind::Max => a.max(b),
+            BinKind::Atan2 => a.atan2(b),
+        }
+    }
+}
+
+/// The unary operators (and functions) of the table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum UnKind {
+    Pos,
+    Neg,
+    Not,
+    Abs,
+    Signum,
+    Sqrt,
+    Exp,
+    Ln,
+    Sin,
+    Cos,
+    Tan,
+    Asin,
+    Acos,
+    Atan,
+    Sinh,
+    Cosh,
+    Tanh,
+    Floor,
+    Ceil,
+    Round,
+}
+
+impl UnKind {
+    #[inline(always)]
+    fn apply(self, a: f64) -> f64 {
+        match self {
+            UnKind::Pos => a,
+            UnKind::Neg => -a,
+            UnKind::Not => truth(a == 0.0),
+            UnKind::Abs => a.abs(),
+            UnKind::Signum => a.signum(),
+            UnKind::Sqrt => a.sqrt(),
+            UnKind::Exp => a.exp(),
+            UnKind::Ln => a.ln(),
+            UnKind::Sin => a.sin(),
+            UnKind::Cos => a.cos(),
+            UnKind::Tan => a.tan(),
+            UnKind::Asin => a.asin(),
+            UnKind::Acos => a.acos(),
+            UnKind::Atan => a.atan(),
+            UnKind::Sinh => a.sinh(),
+            UnKind::Cosh => a.cosh(),
+            UnKind::Tanh => a.tanh(),
+            UnKind::Floor => a.floor(),
+            UnKind::Ceil => a.ceil(),
+            UnKind::Round => a.round(),
+        }
+    }
+}
+
+fn bin<T: Clone>(prio: i64, apply: fn(T, T) -> T) -> BinOp<T> {
+    BinOp {
+        apply,
+        prio,
+        // Never reordered: equal priorities apply left to right.
+        is_commutative: false,
+    }
+}
+
+/// The operator table (see the module docs), for any value type: `$b!(Kind)`
+/// and `$u!(Kind)` make the binary and unary functions of a kind. Written
+/// once so that the numeric table ([`Ops`]) and the symbolic one
+/// ([`SymOps`]) parse every text into the same structure.
+macro_rules! operator_table {
+    ($t:ty, $b:ident, $u:ident, $pi:expr) => {
+        vec![
+            Operator::make_bin("^", bin::<$t>(7, $b!(Pow))),
+            Operator::make_bin("*", bin::<$t>(6, $b!(Mul))),
+            Operator::make_bin("/", bin::<$t>(6, $b!(Div))),
+            Operator::make_bin_unary("+", bin::<$t>(5, $b!(Add)), $u!(Pos)),
+            Operator::make_bin_unary("-", bin::<$t>(5, $b!(Sub)), $u!(Neg)),
+            Operator::make_bin("<", bin::<$t>(4, $b!(Lt))),
+            Operator::make_bin("<=", bin::<$t>(4, $b!(Le))),
+            Operator::make_bin(">", bin::<$t>(4, $b!(Gt))),
+            Operator::make_bin(">=", bin::<$t>(4, $b!(Ge))),
+            Operator::make_bin("==", bin::<$t>(4, $b!(Eq))),
+            Operator::make_bin("!=", bin::<$t>(4, $b!(Ne))),
+            Operator::make_bin("&&", bin::<$t>(3, $b!(And))),
+            Operator::make_bin("||", bin::<$t>(2, $b!(Or))),
+            Operator::make_bin("min", bin::<$t>(1, $b!(Min))),
+            Operator::make_bin("max", bin::<$t>(1, $b!(Max))),
+            Operator::make_bin("atan2", bin::<$t>(1, $b!(Atan2))),
+            Operator::make_unary("!", $u!(Not)),
+            Operator::make_unary("abs", $u!(Abs)),
+            Operator::make_unary("signum", $u!(Signum)),
+            Operator::make_unary("sqrt", $u!(Sqrt)),
+            Operator::make_unary("exp", $u!(Exp)),
+            Operator::make_unary("log", $u!(Ln)),
+            Operator::make_unary("sin", $u!(Sin)),
+            Operator::make_unary("cos", $u!(Cos)),
+            Operator::make_unary("tan", $u!(Tan)),
+            Operator::make_unary("asin", $u!(Asin)),
+            Operator::make_unary("acos", $u!(Acos)),
+            Operator::make_unary("atan", $u!(Atan)),
+            Operator::make_unary("sinh", $u!(Sinh)),
+            Operator::make_unary("cosh", $u!(Cosh)),
+            Operator::make_unary("tanh", $u!(Tanh)),
+            Operator::make_unary("floor", $u!(Floor)),
+            Operator::make_unary("ceil", $u!(Ceil)),
+            Operator::make_unary("round", $u!(Round)),
+            Operator::make_constant("pi", $pi),
+        ]
+    };
+}
+
+macro_rules! num_bin {
+    ($k:ident) => {
+        |a: f64, b: f64| BinKind::$k.apply(a, b)
+    };
+}
+macro_rules! num_un {
+    ($k:ident) => {
+        |a: f64| UnKind::$k.apply(a)
+    };
+}
+macro_rules! sym_bin {
+    ($k:ident) => {
+        |a: Sym, b: Sym| Sym::Bin(BinKind::$k, Box::new((a, b)))
+    };
+}
+macro_rules! sym_un {
+    ($k:ident) => {
+        |a: Sym| Sym::Un(UnKind::$k, Box::new(a))
+    };
+}
+
+/// Our operator table over numbers (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Ops;
 
 impl MakeOperators<f64> for Ops {
     fn make<'a>() -> Vec<Operator<'a, f64>> {
-        vec![
-            bin("^", 7, pow),
-            bin("*", 6, |a, b| a * b),
-            bin("/", 6, |a, b| a / b),
-            Operator::make_bin_unary(
-                "+",
-                BinOp {
-                    apply: |a, b| a + b,
-                    prio: 5,
-                    is_commutative: false,
-                },
-                |a| a,
-            ),
-            Operator::make_bin_unary(
-                "-",
-                BinOp {
-                    apply: |a, b| a - b,
-                    prio: 5,
-                    is_commutative: false,
-                },
-                |a| -a,
-            ),
-            bin("<", 4, |a, b| truth(a < b)),
-            bin("<=", 4, |a, b| truth(a <= b)),
-            bin(">", 4, |a, b| truth(a > b)),
-            bin(">=", 4, |a, b| truth(a >= b)),
-            bin("==", 4, |a, b| truth(a == b)),
-            bin("!=", 4, |a, b| truth(a != b)),
-            bin("&&", 3, |a, b| truth(a != 0.0 && b != 0.0)),
-            bin("||", 2, |a, b| truth(a != 0.0 || b != 0.0)),
-            bin("min", 1, f64::min),
-            bin("max", 1, f64::max),
-            bin("atan2", 1, f64::atan2),
-            Operator::make_unary("!", |a| truth(a == 0.0)),
-            Operator::make_unary("abs", f64::abs),
-            Operator::make_unary("signum", f64::signum),
-            Operator::make_unary("sqrt", f64::sqrt),
-            Operator::make_unary("exp", f64::exp),
-            Operator::make_unary("log", f64::ln),
-            Operator::make_unary("sin", f64::sin),
-            Operator::make_unary("cos", f64::cos),
-            Operator::make_unary("tan", f64::tan),
-            Operator::make_unary("asin", f64::asin),
-            Operator::make_unary("acos", f64::acos),
-            Operator::make_unary("atan", f64::atan),
-            Operator::make_unary("sinh", f64::sinh),
-            Operator::make_unary("cosh", f64::cosh),
-            Operator::make_unary("tanh", f64::tanh),
-            Operator::make_unary("floor", f64::floor),
-            Operator::make_unary("ceil", f64::ceil),
-            Operator::make_unary("round", f64::round),
-            Operator::make_constant("pi", std::f64::consts::PI),
-        ]
+        operator_table!(f64, num_bin, num_un, std::f64::consts::PI)
     }
+}
+
+/// An expression tree built by letting exmex evaluate an expression over
+/// symbols: every operator application becomes a node, in exactly the order
+/// and grouping exmex's own evaluator uses. exmex keeps its parsed tree
+/// private; this is how we get it without writing a parser.
+#[derive(Debug, Clone, Default)]
+enum Sym {
+    Num(f64),
+    Var(usize),
+    Bin(BinKind, Box<(Sym, Sym)>),
+    Un(UnKind, Box<Sym>),
+    /// exmex's placeholder for moved-out values; never part of a result.
+    #[default]
+    Hole,
+}
+
+impl FromStr for Sym {
+    type Err = std::num::ParseFloatError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        s.parse().map(Sym::Num)
+    }
+}
+
+/// The same operator table over symbols.
+#[derive(Clone, Debug)]
+struct SymOps;
+
+impl MakeOperators<Sym> for SymOps {
+    fn make<'a>() -> Vec<Operator<'a, Sym>> {
+        operator_table!(Sym, sym_bin, sym_un, Sym::Num(std::f64::consts::PI))
+    }
+}
+
+/// A compiled expression: a tree over buffer slots, evaluated by
+/// recursion (small trees of predictable shape: faster than a stack
+/// machine, no allocation).
+#[derive(Debug, Clone, PartialEq)]
+enum Node {
+    Const(f64),
+    Slot(usize),
+    Bin(BinKind, Box<(Node, Node)>),
+    Un(UnKind, Box<Node>),
+}
+
+impl Node {
+    #[inline]
+    fn eval(&self, values: &[f64]) -> f64 {
+        match self {
+            Node::Const(c) => *c,
+            Node::Slot(s) => values[*s],
+            Node::Bin(k, ab) => k.apply(ab.0.eval(values), ab.1.eval(values)),
+            Node::Un(k, a) => k.apply(a.eval(values)),
+        }
+    }
+
+    fn for_each_slot(&mut self, f: &mut impl FnMut(&mut usize)) {
+        match self {
+            Node::Const(_) => {}
+            Node::Slot(s) => f(s),
+            Node::Bin(_, ab) => {
+                ab.0.for_each_slot(f);
+                ab.1.for_each_slot(f);
+            }
+            Node::Un(_, a) => a.for_each_slot(f),
+        }
+    }
+}
+
+/// The tree for `sym`, with variable `i` read from buffer slot `slots[i]`,
+/// and operations on constants done now (with the same arithmetic, so the
+/// same bits as at run time).
+fn compile(sym: &Sym, slots: &[usize]) -> Result<Node, String> {
+    Ok(match sym {
+        Sym::Num(x) => Node::Const(*x),
+        Sym::Var(i) => Node::Slot(*slots.get(*i).ok_or("variable index out of range")?),
+        Sym::Bin(k, ab) => match (compile(&ab.0, slots)?, compile(&ab.1, slots)?) {
+            (Node::Const(a), Node::Const(b)) => Node::Const(k.apply(a, b)),
+            (a, b) => Node::Bin(*k, Box::new((a, b))),
+        },
+        Sym::Un(k, a) => match compile(a, slots)? {
+            Node::Const(a) => Node::Const(k.apply(a)),
+            a => Node::Un(*k, Box::new(a)),
+        },
+        Sym::Hole => return Err("incomplete expression".into()),
+    })
 }
 
 type Flat = FlatEx<f64, Ops>;
@@ -156,19 +354,38 @@ pub enum ExprError {
 #[derive(Debug, Clone)]
 pub struct Parsed {
     source: String,
+    /// The text as given to exmex (dotted names in braces).
+    braced: String,
     flat: Flat,
 }
 
 impl Parsed {
     pub fn parse(source: &str) -> Result<Parsed, ExprError> {
-        let flat = Flat::parse(&braced(source)).map_err(|e| ExprError::Parse {
+        let braced = braced(source);
+        let flat = Flat::parse(&braced).map_err(|e| ExprError::Parse {
             expr: source.to_string(),
             message: e.to_string(),
         })?;
         Ok(Parsed {
             source: source.to_string(),
+            braced,
             flat,
         })
+    }
+
+    /// The expression as exmex evaluates it, as a tree over variable
+    /// indices (the positions in [`Parsed::names`]).
+    fn symbolic(&self) -> Result<Sym, ExprError> {
+        let err = |message: String| ExprError::Parse {
+            expr: self.source.clone(),
+            message,
+        };
+        let sym = FlatEx::<Sym, SymOps>::parse(&self.braced).map_err(|e| err(e.to_string()))?;
+        if sym.var_names() != self.flat.var_names() {
+            return Err(err("symbolic parse named other variables".into()));
+        }
+        let vars: Vec<Sym> = (0..sym.var_names().len()).map(Sym::Var).collect();
+        sym.eval(&vars).map_err(|e| err(e.to_string()))
     }
 
     /// The names the expression reads (sorted, each once).
@@ -195,44 +412,29 @@ impl Parsed {
             })?;
             slots.push(s);
         }
-        // An expression of constants only (a reward of "1") is evaluated once.
-        let constant = if slots.is_empty() {
-            self.flat.eval(&[]).ok()
-        } else {
-            None
-        };
-        Ok(Expression {
-            scratch: vec![0.0; slots.len()],
-            slots,
-            constant,
-            parsed: self,
-        })
+        let tree = compile(&self.symbolic()?, &slots).map_err(|message| ExprError::Parse {
+            expr: self.source.clone(),
+            message,
+        })?;
+        Ok(Expression { tree, parsed: self })
     }
 }
 
-/// An expression bound to buffer slots: evaluation copies the slots it
-/// reads into a scratch array and runs exmex's flat evaluator (no
-/// allocation).
+/// An expression bound to buffer slots and compiled to a tree: evaluation
+/// reads the slots it needs straight from the buffer and allocates nothing.
+/// The tree is exmex's own evaluation order (see [`Sym`]), so the results
+/// are exmex's to the bit (tested).
 #[derive(Debug, Clone)]
 pub struct Expression {
     parsed: Parsed,
-    slots: Vec<usize>,
-    scratch: Vec<f64>,
-    constant: Option<f64>,
+    tree: Node,
 }
 
 impl Expression {
-    /// Value of the expression for the buffer `values` (NaN if exmex fails,
-    /// which it only does for a wrong argument count, excluded by `bind`).
+    /// Value of the expression for the buffer `values`.
     #[inline]
     pub fn eval(&mut self, values: &[f64]) -> f64 {
-        if let Some(c) = self.constant {
-            return c;
-        }
-        for (d, &s) in self.scratch.iter_mut().zip(&self.slots) {
-            *d = values[s];
-        }
-        self.parsed.flat.eval(&self.scratch).unwrap_or(f64::NAN)
+        self.tree.eval(values)
     }
 
     /// As a condition: true when nonzero (NaN is false).
@@ -248,9 +450,7 @@ impl Expression {
 
     /// Move the slots (used once while laying out the buffer).
     pub(crate) fn remap_slots(&mut self, f: impl Fn(usize) -> usize) {
-        for s in &mut self.slots {
-            *s = f(*s);
-        }
+        self.tree.for_each_slot(&mut |s| *s = f(*s));
     }
 }
 
@@ -347,6 +547,67 @@ mod tests {
             eval_constant("85*deg", &c).unwrap(),
             85.0 * (std::f64::consts::PI / 180.0)
         );
+    }
+
+    /// Random expression texts over `x`, `y`, `z`, with and without
+    /// parentheses, so that priorities and grouping are exercised.
+    fn expr_text() -> impl Strategy<Value = String> {
+        let leaf = prop_oneof![
+            prop::sample::select(vec!["x", "y", "z", "pi"]).prop_map(String::from),
+            prop::sample::select(vec!["0", "1", "2", "0.5", "3.25", "1000", "2.4", "1e-3"])
+                .prop_map(String::from),
+        ];
+        leaf.prop_recursive(5, 40, 3, |inner| {
+            let binop = prop::sample::select(vec![
+                "^", "*", "/", "+", "-", "<", "<=", ">", ">=", "==", "!=", "&&", "||",
+            ]);
+            let func = prop::sample::select(vec![
+                "abs", "sqrt", "exp", "log", "sin", "cos", "tanh", "floor", "round", "signum",
+            ]);
+            let func2 = prop::sample::select(vec!["min", "max", "atan2"]);
+            prop_oneof![
+                (inner.clone(), binop.clone(), inner.clone())
+                    .prop_map(|(a, o, b)| format!("{a} {o} {b}")),
+                (inner.clone(), binop, inner.clone()).prop_map(|(a, o, b)| format!("({a} {o} {b})")),
+                inner.clone().prop_map(|a| format!("-{a}")),
+                inner.clone().prop_map(|a| format!("!({a})")),
+                (func, inner.clone()).prop_map(|(f, a)| format!("{f}({a})")),
+                (func2, inner.clone(), inner).prop_map(|(f, a, b)| format!("{f}({a}, {b})")),
+            ]
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(3000))]
+        /// The compiled code gives exmex's own result to the bit, whatever
+        /// the expression (exmex is the reference: it parsed it).
+        #[test]
+        fn compiled_code_is_bit_identical_to_exmex(
+            text in expr_text(),
+            x in -3.0f64..3.0, y in -3.0f64..3.0, z in prop::sample::select(vec![0.0, 1.0, -2.5, 7.0])
+        ) {
+            let parsed = Parsed::parse(&text);
+            prop_assume!(parsed.is_ok());
+            let parsed = parsed.unwrap();
+            let names = parsed.names();
+            let all = ["x", "y", "z"];
+            let values = [x, y, z];
+            let ordered: Vec<f64> = names
+                .iter()
+                .map(|n| values[all.iter().position(|a| a == n).unwrap()])
+                .collect();
+            let want = parsed.flat.eval(&ordered);
+            prop_assume!(want.is_ok());
+            let want = want.unwrap();
+            let mut e = parsed
+                .bind(|n| all.iter().position(|a| *a == n).ok_or_else(String::new))
+                .unwrap();
+            let got = e.eval(&values);
+            prop_assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "`{}`: compiled {} vs exmex {}", text, got, want
+            );
+        }
     }
 
     proptest! {
