@@ -6,18 +6,22 @@
 # interleaved rounds (the order within a round alternates). Prints per-round
 # ratios new/old of wall and CPU time and their medians.
 #
-# Usage: scripts/bench_general_path.sh OLD_TCLRL [--rounds N] [--no-build]
+# Usage: scripts/bench_general_path.sh OLD_TCLRL [--rounds N] [--no-build] [--old-fmu FMU]
 # (the reference binary: `git worktree add /tmp/old c18c0e8 && cargo build
-#  --release -p tclrl` there). Raw results: results/bench/general_path.txt
+#  --release -p tclrl` there). --old-fmu: the feeder FMU for the old binary
+# when the model's variable names changed since (issue 14 named them
+# `tcl[i].x`; export modelica/TCLGrid.mo of c18c0e8 with the old binary).
+# Raw results: results/bench/general_path.txt
 set -euo pipefail
 cd "$(dirname "$0")/.."
 old=${1:?usage: $0 OLD_TCLRL [--rounds N] [--no-build]}
 shift
-rounds=10 build=1
+rounds=10 build=1 old_fmu=fmus/Feeder.fmu
 while [ $# -gt 0 ]; do
     case "$1" in
         --rounds) rounds=$2; shift 2 ;;
         --no-build) build=0; shift ;;
+        --old-fmu) old_fmu=$2; shift 2 ;;
         *) echo "unknown argument: $1" >&2; exit 2 ;;
     esac
 done
@@ -27,12 +31,13 @@ mkdir -p results/bench
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 raw=results/bench/general_path.txt
-python3 - "$old" "$new" "$rounds" "$work" "$raw" <<'PY'
+python3 - "$old" "$new" "$rounds" "$work" "$raw" "$old_fmu" <<'PY'
 import resource, statistics, subprocess, sys, time, filecmp
-old, new, rounds, work, raw = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5]
+old, new, rounds, work, raw, old_fmu = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6]
 def run(which, backend):
     bin_ = old if which == "old" else new
-    extra = ["--fmu", "fmus/Feeder.fmu"] if backend == "fmu" else []
+    fmu = old_fmu if which == "old" else "fmus/Feeder.fmu"
+    extra = ["--fmu", fmu] if backend == "fmu" else []
     cmd = [bin_, "train", "--backend", backend, *extra, "--threads", "1", "--quiet",
            "--out", f"{work}/{which}_{backend}", "--set", "competing.enabled=false", "--set", "baseline=false"]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN); t0 = time.perf_counter()

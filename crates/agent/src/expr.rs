@@ -271,6 +271,11 @@ enum Node {
     Slot(usize),
     Bin(BinKind, Box<(Node, Node)>),
     Un(UnKind, Box<Node>),
+    // An operation on two leaves, in one node: the common `P_total - P_ref`
+    // and `P_ref + limit` shapes without two recursive calls.
+    SlotSlot(BinKind, usize, usize),
+    SlotConst(BinKind, usize, f64),
+    ConstSlot(BinKind, f64, usize),
 }
 
 impl Node {
@@ -281,6 +286,9 @@ impl Node {
             Node::Slot(s) => values[*s],
             Node::Bin(k, ab) => k.apply(ab.0.eval(values), ab.1.eval(values)),
             Node::Un(k, a) => k.apply(a.eval(values)),
+            Node::SlotSlot(k, a, b) => k.apply(values[*a], values[*b]),
+            Node::SlotConst(k, a, b) => k.apply(values[*a], *b),
+            Node::ConstSlot(k, a, b) => k.apply(*a, values[*b]),
         }
     }
 
@@ -293,6 +301,11 @@ impl Node {
                 ab.1.for_each_slot(f);
             }
             Node::Un(_, a) => a.for_each_slot(f),
+            Node::SlotSlot(_, a, b) => {
+                f(a);
+                f(b);
+            }
+            Node::SlotConst(_, a, _) | Node::ConstSlot(_, _, a) => f(a),
         }
     }
 }
@@ -306,6 +319,9 @@ fn compile(sym: &Sym, slots: &[usize]) -> Result<Node, String> {
         Sym::Var(i) => Node::Slot(*slots.get(*i).ok_or("variable index out of range")?),
         Sym::Bin(k, ab) => match (compile(&ab.0, slots)?, compile(&ab.1, slots)?) {
             (Node::Const(a), Node::Const(b)) => Node::Const(k.apply(a, b)),
+            (Node::Slot(a), Node::Slot(b)) => Node::SlotSlot(*k, a, b),
+            (Node::Slot(a), Node::Const(b)) => Node::SlotConst(*k, a, b),
+            (Node::Const(a), Node::Slot(b)) => Node::ConstSlot(*k, a, b),
             (a, b) => Node::Bin(*k, Box::new((a, b))),
         },
         Sym::Un(k, a) => match compile(a, slots)? {
@@ -568,7 +584,8 @@ mod tests {
             prop_oneof![
                 (inner.clone(), binop.clone(), inner.clone())
                     .prop_map(|(a, o, b)| format!("{a} {o} {b}")),
-                (inner.clone(), binop, inner.clone()).prop_map(|(a, o, b)| format!("({a} {o} {b})")),
+                (inner.clone(), binop, inner.clone())
+                    .prop_map(|(a, o, b)| format!("({a} {o} {b})")),
                 inner.clone().prop_map(|a| format!("-{a}")),
                 inner.clone().prop_map(|a| format!("!({a})")),
                 (func, inner.clone()).prop_map(|(f, a)| format!("{f}({a})")),
