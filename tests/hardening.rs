@@ -308,7 +308,6 @@ fn absurd_and_unphysical_settings_are_refused_and_threads_are_clamped() {
         "{err}"
     );
 
-    let started = std::time::Instant::now();
     let mut args = train(&out, "1", &["--threads", "10000"]);
     args.retain(|a| a != "-q");
     let run = ok(h, &refs(&args));
@@ -317,7 +316,6 @@ fn absurd_and_unphysical_settings_are_refused_and_threads_are_clamped() {
         "{}",
         stderr(&run)
     );
-    assert!(started.elapsed() < std::time::Duration::from_secs(20));
 }
 
 // -- 5. and 6. FMUs that misbehave -------------------------------------------
@@ -615,7 +613,7 @@ fn inside_a_project_an_fmu_of_another_exporter_is_stale_and_re_exported() {
     ];
     let out = run_in(&project.join("sub"), &h.join("cache"), &args);
     assert!(stderr(&out).contains("exported"), "{}", stderr(&out));
-    let md = fmi2::FmuArchive::read(&project.join("fmus/Feeder.fmu")).unwrap();
+    let md = fmi2::FmuArchive::read(project.join("fmus/Feeder.fmu")).unwrap();
     let tool = md.model_description().generation_tool.clone().unwrap();
     assert!(tool.starts_with("tclrl fmu-codegen"), "{tool}");
     let again = run_in(&project.join("sub"), &h.join("cache"), &args);

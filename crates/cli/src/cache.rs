@@ -1,9 +1,9 @@
 //! The user cache (`$TCLRL_CACHE_DIR`, else `$XDG_CACHE_HOME/tclrl`, else
 //! `~/.cache/tclrl`): unpacked FMUs (`unpacked/`, one directory per
 //! archive's SHA-256, see `fmi2::unpack_cache`), FMUs exported from
-//! environment files' Modelica sources (`fmus/`), and the feeder FMU of an
-//! installed `tclrl` run outside the project (`feeder/`); and
-//! `tclrl cache dir|clean`.
+//! Modelica sources (`fmus/`: environment files' models, and the feeder of
+//! an installed `tclrl` run outside the project), the feeder source built
+//! into the binary (`feeder/`); and `tclrl cache dir|clean`.
 
 use std::path::{Path, PathBuf};
 

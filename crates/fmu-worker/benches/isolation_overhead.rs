@@ -29,7 +29,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use fmu_worker::{IsolatedSimulator, IsolationOptions, WorkerCommand};
-use simulator::{Simulator, VarId};
+use simulator::{Simulator, StepOutcome, VarId};
 
 /// The model and its input, output and communication step.
 struct Case {
@@ -67,7 +67,7 @@ fn steps(sim: &mut dyn Simulator, case: &Case) -> f64 {
             sim.restore_snapshot().unwrap();
         }
         sim.set(&[u], &[case.input_value]).unwrap();
-        std::hint::black_box(sim.step(case.dt).unwrap());
+        assert_eq!(sim.step(case.dt).unwrap(), StepOutcome::Continue);
         sim.get(&[y], &mut out).unwrap();
         std::hint::black_box(out[0]);
     }

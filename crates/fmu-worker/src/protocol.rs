@@ -84,7 +84,7 @@ pub enum Request {
     Simulate {
         fmu: PathBuf,
         unpack_cache: Option<PathBuf>,
-        options: SimulateRequest,
+        options: Box<SimulateRequest>,
     },
 }
 

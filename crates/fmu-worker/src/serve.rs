@@ -104,7 +104,7 @@ fn serve(socket: &Path) -> Result<(), String> {
             fmu,
             unpack_cache,
             options,
-        }) => serve_simulation(&fmu, unpack_cache, options, &sink, black_box),
+        }) => serve_simulation(&fmu, unpack_cache, *options, &sink, black_box),
         Some(other) => Err(format!("unexpected first request {other:?}")),
     }
 }

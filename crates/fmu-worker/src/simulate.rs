@@ -30,7 +30,7 @@ pub fn simulate_isolated(
     conn.send(&Request::Simulate {
         fmu: fmu.to_path_buf(),
         unpack_cache: isolation.unpack_cache.clone(),
-        options,
+        options: Box::new(options),
     })?;
     let recording = |e: Box<dyn std::error::Error + Send + Sync>| {
         WorkerError::Simulation(format!("recording a row: {e}"))

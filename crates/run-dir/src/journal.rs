@@ -190,7 +190,6 @@ impl<T> Drop for Journal<T> {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::{Fingerprint, Mode, RunDir, SimulatorIdentity};
 
     fn fp(seed: u64) -> Fingerprint {
