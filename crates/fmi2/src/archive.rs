@@ -145,12 +145,66 @@ fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, 
 /// The zip directory of `reader` (the bytes of `archive`).
 pub(crate) fn zip_of<R: Read + io::Seek>(
     archive: &Path,
-    reader: R,
+    mut reader: R,
 ) -> Result<zip::ZipArchive<R>, Fmi2Error> {
+    // The zip crate keys its directory by name, so a second entry of the
+    // same name would vanish from it: look in the raw directory first.
+    if let Some(entry) = duplicate_in_central_directory(&mut reader) {
+        return Err(Fmi2Error::InvalidEntryName {
+            entry,
+            reason: "duplicate entry name".into(),
+        });
+    }
     zip::ZipArchive::new(reader).map_err(|e| Fmi2Error::NotAZip {
         path: archive.to_path_buf(),
         reason: e.to_string(),
     })
+}
+
+/// The first file name that occurs twice in the archive's central
+/// directory, read from the raw bytes (the end-of-central-directory record,
+/// then every file header). `None` when there is none, and for what this
+/// cannot read (a ZIP64 directory, a damaged one): the zip crate reports
+/// those. The reader is left at the start.
+fn duplicate_in_central_directory<R: Read + io::Seek>(reader: &mut R) -> Option<String> {
+    const EOCD: &[u8] = b"PK\x05\x06";
+    const FILE_HEADER: &[u8] = b"PK\x01\x02";
+    let u16_at = |b: &[u8], i: usize| u16::from_le_bytes([b[i], b[i + 1]]) as usize;
+    let u32_at = |b: &[u8], i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    let found = (|| -> Option<String> {
+        let len = reader.seek(io::SeekFrom::End(0)).ok()?;
+        // The record (22 bytes) and a comment of at most 64 KiB.
+        let tail_len = len.min(22 + 65_535);
+        reader.seek(io::SeekFrom::Start(len - tail_len)).ok()?;
+        let mut tail = vec![0; tail_len as usize];
+        reader.read_exact(&mut tail).ok()?;
+        let at = tail.windows(4).rposition(|w| w == EOCD)?;
+        let record = tail.get(at..at + 22)?;
+        let (size, offset) = (u32_at(record, 12), u32_at(record, 16));
+        if size == u32::MAX || offset == u32::MAX || u64::from(offset) + u64::from(size) > len {
+            return None;
+        }
+        reader.seek(io::SeekFrom::Start(offset.into())).ok()?;
+        let mut dir = vec![0; size as usize];
+        reader.read_exact(&mut dir).ok()?;
+        let mut seen = std::collections::HashSet::new();
+        let mut i = 0;
+        while i + 46 <= dir.len() && &dir[i..i + 4] == FILE_HEADER {
+            let (n, m, k) = (
+                u16_at(&dir, i + 28),
+                u16_at(&dir, i + 30),
+                u16_at(&dir, i + 32),
+            );
+            let name = dir.get(i + 46..i + 46 + n)?;
+            if !name.ends_with(b"/") && !seen.insert(name) {
+                return Some(String::from_utf8_lossy(name).into_owned());
+            }
+            i += 46 + n + m + k;
+        }
+        None
+    })();
+    let _ = reader.seek(io::SeekFrom::Start(0));
+    found
 }
 
 /// Pass 1 of unpacking (and all of inspecting): every name checked, links
