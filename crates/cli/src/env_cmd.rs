@@ -3,22 +3,16 @@
 //! Modelica source exported on demand and cached, or the native feeder).
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use agent::{EnvSpec, SimulatorFactory};
+use agent::EnvSpec;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use sha2::{Digest, Sha256};
-use simulator::{SimError, Simulator, VariableTable};
-use tcl_model::NativeFeeder;
+pub use env_model::Model;
 
 use crate::simulate::BackendKind;
 
 /// A commented environment file: `tclrl env template`.
 pub const TEMPLATE: &str = include_str!("env_template.toml");
-
-/// The built-in models an environment file can name with `simulator = ...`.
-pub const BUILT_IN: &[&str] = &["native-feeder"];
 
 #[derive(Subcommand)]
 pub enum EnvCommand {
@@ -37,42 +31,6 @@ pub struct CheckArgs {
     pub fmu: Option<PathBuf>,
 }
 
-/// The model an environment file runs on.
-pub enum Model {
-    Native,
-    Fmu { fmu: fmi2::Fmu, path: PathBuf },
-}
-
-impl Model {
-    pub fn describe(&self) -> String {
-        match self {
-            Model::Native => "the native feeder (simulator = \"native-feeder\")".into(),
-            Model::Fmu { fmu, path } => format!(
-                "{} ({})",
-                fmu.model_description().model_name,
-                path.display()
-            ),
-        }
-    }
-
-    pub fn variables(&self) -> VariableTable {
-        match self {
-            Model::Native => NativeFeeder::new(20).variables().clone(),
-            Model::Fmu { fmu, .. } => fmu_backend::variable_table(fmu.model_description()),
-        }
-    }
-
-    /// One simulator per worker.
-    pub fn into_factory(self) -> Box<SimulatorFactory> {
-        match self {
-            Model::Native => Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
-                Ok(Box::new(NativeFeeder::new(20)))
-            }),
-            Model::Fmu { fmu, .. } => crate::experiments::fmu_factory(fmu),
-        }
-    }
-}
-
 /// Read and parse an environment file (unknown keys are errors).
 pub fn load(path: &Path) -> Result<(String, EnvSpec)> {
     let text =
@@ -82,19 +40,20 @@ pub fn load(path: &Path) -> Result<(String, EnvSpec)> {
     Ok((text, spec))
 }
 
-fn base_dir(env_path: &Path) -> PathBuf {
-    env_path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
-}
-
-fn open_fmu(path: &Path) -> Result<Model> {
-    let fmu = fmi2::Fmu::open(path).with_context(|| format!("opening {}", path.display()))?;
-    Ok(Model::Fmu {
-        fmu,
-        path: path.to_path_buf(),
-    })
+/// This binary's size and modification time: a rebuilt exporter exports
+/// cached Modelica sources again.
+fn exporter_id() -> Vec<u8> {
+    let mut id = Vec::new();
+    if let Some(meta) = std::env::current_exe()
+        .ok()
+        .and_then(|p| std::fs::metadata(p).ok())
+    {
+        id.extend(meta.len().to_le_bytes());
+        if let Ok(m) = meta.modified() {
+            id.extend(format!("{m:?}").as_bytes());
+        }
+    }
+    id
 }
 
 /// The model of `spec` (read from `env_path`): `--fmu` first, then
@@ -107,119 +66,27 @@ pub fn resolve_model(
     backend: Option<BackendKind>,
     quiet: bool,
 ) -> Result<Model> {
-    if let Some(p) = fmu_override {
-        return open_fmu(p);
-    }
-    let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
-    match backend {
-        Some(BackendKind::Fmu) if native_feeder => {
-            return open_fmu(&crate::feeder::ensure_feeder_fmu(quiet)?)
-        }
-        Some(BackendKind::Native) if !native_feeder => bail!(
-            "{}: --backend native needs simulator = \"native-feeder\" (the only native model); \
-             drop --backend to run the file's model",
-            env_path.display()
-        ),
-        _ => {}
-    }
-    let dir = base_dir(env_path);
-    let sources = [
-        spec.fmu.is_some(),
-        spec.modelica.is_some(),
-        spec.simulator.is_some(),
-    ];
-    if sources.iter().filter(|&&s| s).count() > 1 {
-        bail!(
-            "{}: give one of `fmu`, `modelica` and `simulator` (or --fmu)",
-            env_path.display()
-        );
-    }
-    if let Some(fmu) = &spec.fmu {
-        return open_fmu(&dir.join(fmu));
-    }
-    if let Some(m) = &spec.modelica {
-        let path = cached_export(&dir.join(&m.file), &m.model, quiet)?;
-        return open_fmu(&path);
-    }
-    match spec.simulator.as_deref() {
-        Some("native-feeder") => Ok(Model::Native),
-        Some(other) => bail!(
-            "{}: simulator = \"{other}\" is not a built-in model{} (built in: {})",
-            env_path.display(),
-            did_you_mean::hint(other, BUILT_IN),
-            BUILT_IN.join(", ")
-        ),
-        None => bail!(
-            "{}: the file names no model: give `fmu = \"...\"`, `modelica = {{ file = ..., model = ... }}` \
-             or `simulator = \"native-feeder\"` (or pass --fmu)",
-            env_path.display()
-        ),
-    }
-}
-
-/// Where exported models are cached: `$TCLRL_CACHE_DIR`, else
-/// `$XDG_CACHE_HOME/tclrl`, else `~/.cache/tclrl`.
-fn cache_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("TCLRL_CACHE_DIR") {
-        return PathBuf::from(d);
-    }
-    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(d).join("tclrl");
-    }
-    match std::env::var_os("HOME") {
-        Some(h) => PathBuf::from(h).join(".cache/tclrl"),
-        None => std::env::temp_dir().join("tclrl-cache"),
-    }
-}
-
-/// The FMU of `class` in `source`, exported on first use and again
-/// whenever the source or the exporter (this binary) changes: the cache key
-/// hashes the source text, the class name and the binary's size and
-/// modification time.
-pub fn cached_export(source: &Path, class: &str, quiet: bool) -> Result<PathBuf> {
-    let text = std::fs::read(source).with_context(|| format!("reading {}", source.display()))?;
-    let mut h = Sha256::new();
-    h.update(&text);
-    h.update(class.as_bytes());
-    if let Some(meta) = std::env::current_exe()
-        .ok()
-        .and_then(|p| std::fs::metadata(p).ok())
-    {
-        h.update(meta.len().to_le_bytes());
-        if let Ok(m) = meta.modified() {
-            h.update(format!("{m:?}").as_bytes());
-        }
-    }
-    h.update(env!("CARGO_PKG_VERSION").as_bytes());
-    let key: String = h.finalize()[..8]
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
-    let dir = cache_dir().join("fmus");
-    let safe: String = class
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect();
-    let path = dir.join(format!("{safe}-{key}.fmu"));
-    if path.is_file() {
-        return Ok(path);
-    }
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let tmp = dir.join(format!(".{safe}-{key}.{}.tmp.fmu", std::process::id()));
-    let started = Instant::now();
-    modelica_fmu::export(source, class, &tmp, &fmu_codegen::BuildOptions::default())
-        .with_context(|| format!("exporting {class} from {}", source.display()))?;
-    std::fs::rename(&tmp, &path)
-        .with_context(|| format!("moving the FMU to {}", path.display()))?;
-    if !quiet {
-        eprintln!(
-            "exported {class} from {} to {} in {:.2} s",
-            source.display(),
-            path.display(),
-            started.elapsed().as_secs_f64()
-        );
-    }
-    Ok(path)
+    let feeder_fmu = || {
+        crate::feeder::ensure_feeder_fmu(quiet)
+            .map_err(|e| env_model::ModelError::FeederFmu(e.into()))
+    };
+    let label = env_path.display().to_string();
+    let id = exporter_id();
+    Ok(env_model::resolve(
+        spec,
+        &env_model::Resolve {
+            label: &label,
+            base_dir: &env_model::base_dir(env_path),
+            fmu_override,
+            backend: backend.map(|b| match b {
+                BackendKind::Native => env_model::Backend::Native,
+                BackendKind::Fmu => env_model::Backend::Fmu,
+            }),
+            feeder_fmu: &feeder_fmu,
+            exporter_id: &id,
+            quiet,
+        },
+    )?)
 }
 
 pub fn run(cmd: EnvCommand) -> Result<()> {

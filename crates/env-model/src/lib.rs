@@ -1,0 +1,321 @@
+//! The model an environment file runs on, resolved once for every front
+//! end (the `tclrl` CLI and the Python module): an FMU, a Modelica source
+//! exported on demand into a user cache, or the built-in native feeder; and
+//! a [`SimulatorFactory`] that makes one instance of it per worker.
+//!
+//! The messages are the CLI's: an error names the environment file (its
+//! label) and says what to give instead.
+
+mod cache;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use agent::{EnvSpec, SimulatorFactory};
+use simulator::{Capabilities, SimError, Simulator, VariableTable};
+use tcl_model::NativeFeeder;
+
+pub use cache::{cache_dir, cached_export, embedded_feeder_fmu, FEEDER_CLASS, FEEDER_MODELICA};
+
+/// The built-in models an environment file can name with `simulator = ...`.
+pub const BUILT_IN: &[&str] = &["native-feeder"];
+
+/// TCLs of the native feeder (the paper's feeder).
+pub const NATIVE_FEEDER_TCLS: usize = 20;
+
+/// Everything that can go wrong finding, exporting or opening a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("opening {}", path.display())]
+    Open {
+        path: PathBuf,
+        #[source]
+        source: fmi2::Fmi2Error,
+    },
+    #[error("{env}: --backend native needs simulator = \"native-feeder\" (the only native model); drop --backend to run the file's model")]
+    NativeNeedsNativeFeeder { env: String },
+    #[error("{env}: give one of `fmu`, `modelica` and `simulator` (or --fmu)")]
+    SeveralModels { env: String },
+    #[error("{env}: simulator = \"{name}\" is not a built-in model{hint} (built in: {built_in})")]
+    NotBuiltIn {
+        env: String,
+        name: String,
+        hint: String,
+        built_in: String,
+    },
+    #[error("{env}: the file names no model: give `fmu = \"...\"`, `modelica = {{ file = ..., model = ... }}` or `simulator = \"native-feeder\"` (or pass --fmu)")]
+    NoModel { env: String },
+    #[error("exporting {class} from {}", source_path.display())]
+    Export {
+        class: String,
+        source_path: PathBuf,
+        #[source]
+        source: modelica_fmu::ExportError,
+    },
+    /// Reading a source or writing into the cache failed.
+    #[error("{what} {}", path.display())]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Output(#[from] outfile::OutputError),
+    /// The caller's way of finding the feeder FMU failed.
+    #[error(transparent)]
+    FeederFmu(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// Which feeder model `--backend` (or the Python `backend=`) asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Native,
+    Fmu,
+}
+
+/// The model an environment file runs on.
+#[derive(Clone)]
+pub enum Model {
+    Native,
+    Fmu { fmu: Arc<fmi2::Fmu>, path: PathBuf },
+}
+
+impl Model {
+    /// Open an FMU (extracted once; every instance shares it).
+    pub fn open_fmu(path: &Path) -> Result<Model, ModelError> {
+        let fmu = fmi2::Fmu::open(path).map_err(|source| ModelError::Open {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(Model::Fmu {
+            fmu: Arc::new(fmu),
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn describe(&self) -> String {
+        match self {
+            Model::Native => "the native feeder (simulator = \"native-feeder\")".into(),
+            Model::Fmu { fmu, path } => format!(
+                "{} ({})",
+                fmu.model_description().model_name,
+                path.display()
+            ),
+        }
+    }
+
+    pub fn variables(&self) -> VariableTable {
+        match self {
+            Model::Native => NativeFeeder::new(NATIVE_FEEDER_TCLS).variables().clone(),
+            Model::Fmu { fmu, .. } => fmu_backend::variable_table(fmu.model_description()),
+        }
+    }
+
+    pub fn capabilities(&self) -> Capabilities {
+        match self {
+            Model::Native => NativeFeeder::new(NATIVE_FEEDER_TCLS).capabilities(),
+            Model::Fmu { fmu, .. } => fmu_backend::capabilities(fmu.model_description()),
+        }
+    }
+
+    /// A new instance.
+    pub fn instantiate(&self) -> Result<Box<dyn Simulator>, SimError> {
+        match self {
+            Model::Native => Ok(Box::new(NativeFeeder::new(NATIVE_FEEDER_TCLS))),
+            Model::Fmu { fmu, .. } => Ok(Box::new(fmu_backend::FmuSimulator::new(fmu.clone())?)),
+        }
+    }
+
+    /// One simulator per worker.
+    pub fn into_factory(self) -> Box<SimulatorFactory> {
+        Box::new(move || self.instantiate())
+    }
+}
+
+/// How to resolve an environment file's model besides the file itself.
+pub struct Resolve<'a> {
+    /// Names the file in messages (its path, or `<dict>`).
+    pub label: &'a str,
+    /// Relative `fmu` and `modelica.file` paths start here.
+    pub base_dir: &'a Path,
+    /// Use this FMU whatever the file names (`--fmu`).
+    pub fmu_override: Option<&'a Path>,
+    /// `--backend`: the feeder's FMU for `simulator = "native-feeder"`.
+    pub backend: Option<Backend>,
+    /// Where the feeder's FMU comes from (the CLI: the checkout's
+    /// `fmus/Feeder.fmu`; the Python module: [`embedded_feeder_fmu`]).
+    pub feeder_fmu: &'a dyn Fn() -> Result<PathBuf, ModelError>,
+    /// Identifies the exporter in the export cache's key (see [`cached_export`]).
+    pub exporter_id: &'a [u8],
+    /// No note on stderr after an export.
+    pub quiet: bool,
+}
+
+/// The directory holding an environment file (relative paths in it start there).
+pub fn base_dir(env_path: &Path) -> PathBuf {
+    env_path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+/// The model of `spec`: the override FMU first, then the feeder's FMU for
+/// the feeder's file under `Backend::Fmu`, then the file's `fmu`,
+/// `modelica` or `simulator`.
+pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
+    if let Some(p) = how.fmu_override {
+        return Model::open_fmu(p);
+    }
+    let env = how.label.to_string();
+    let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
+    match how.backend {
+        Some(Backend::Fmu) if native_feeder => return Model::open_fmu(&(how.feeder_fmu)()?),
+        Some(Backend::Native) if !native_feeder => {
+            return Err(ModelError::NativeNeedsNativeFeeder { env })
+        }
+        _ => {}
+    }
+    let sources = [
+        spec.fmu.is_some(),
+        spec.modelica.is_some(),
+        spec.simulator.is_some(),
+    ];
+    if sources.iter().filter(|&&s| s).count() > 1 {
+        return Err(ModelError::SeveralModels { env });
+    }
+    if let Some(fmu) = &spec.fmu {
+        return Model::open_fmu(&how.base_dir.join(fmu));
+    }
+    if let Some(m) = &spec.modelica {
+        let path = cached_export(
+            &how.base_dir.join(&m.file),
+            &m.model,
+            how.exporter_id,
+            how.quiet,
+        )?;
+        return Model::open_fmu(&path);
+    }
+    match spec.simulator.as_deref() {
+        Some("native-feeder") => Ok(Model::Native),
+        Some(other) => Err(ModelError::NotBuiltIn {
+            env,
+            name: other.to_string(),
+            hint: did_you_mean::hint(other, BUILT_IN),
+            built_in: BUILT_IN.join(", "),
+        }),
+        None => Err(ModelError::NoModel { env }),
+    }
+}
+
+/// An error and its causes joined by ": ", leaving out a cause whose text
+/// is already shown (the libraries' messages often include their cause):
+/// how the CLI prints errors, and the text of the Python exceptions.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = String::new();
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        let part = c.to_string();
+        if !text.contains(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+        cause = c.source();
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(model: &str) -> EnvSpec {
+        EnvSpec::from_toml(&format!(
+            "{model}\n[time]\nstep = 1.0\nsteps = 2\n[[action]]\nvariable = \"k_in\"\nvalues = [0.0]\n[episode]\nreward = \"1\"\n"
+        ))
+        .unwrap()
+    }
+
+    fn how<'a>(feeder: &'a dyn Fn() -> Result<PathBuf, ModelError>) -> Resolve<'a> {
+        Resolve {
+            label: "env.toml",
+            base_dir: Path::new("."),
+            fmu_override: None,
+            backend: None,
+            feeder_fmu: feeder,
+            exporter_id: b"test",
+            quiet: true,
+        }
+    }
+
+    fn no_feeder() -> Result<PathBuf, ModelError> {
+        panic!("the feeder FMU is not asked for")
+    }
+
+    #[test]
+    fn the_native_feeder_is_built_in_and_other_names_get_a_suggestion() {
+        let m = resolve(&spec("simulator = \"native-feeder\""), &how(&no_feeder)).unwrap();
+        assert!(matches!(m, Model::Native));
+        assert!(m.variables().find("P_total").is_some());
+        let e = resolve(&spec("simulator = \"native-feder\""), &how(&no_feeder))
+            .err()
+            .unwrap();
+        let text = e.to_string();
+        assert!(
+            text.starts_with("env.toml: simulator = \"native-feder\" is not a built-in model")
+                && text.contains("native-feeder"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_file_must_name_exactly_one_model() {
+        let e = resolve(&spec(""), &how(&no_feeder)).err().unwrap();
+        assert!(matches!(e, ModelError::NoModel { .. }), "{e}");
+        let e = resolve(
+            &spec("simulator = \"native-feeder\"\nfmu = \"x.fmu\""),
+            &how(&no_feeder),
+        )
+        .err()
+        .unwrap();
+        assert!(matches!(e, ModelError::SeveralModels { .. }), "{e}");
+    }
+
+    #[test]
+    fn backend_fmu_asks_for_the_feeder_fmu_and_reports_why_it_cannot_open() {
+        let feeder = || Ok(PathBuf::from("/nonexistent/Feeder.fmu"));
+        let mut h = how(&feeder);
+        h.backend = Some(Backend::Fmu);
+        let e = resolve(&spec("simulator = \"native-feeder\""), &h)
+            .err()
+            .unwrap();
+        let chain = error_chain(&e);
+        assert!(
+            chain.starts_with("opening /nonexistent/Feeder.fmu: "),
+            "{chain}"
+        );
+        h.backend = Some(Backend::Native);
+        let e = resolve(&spec("fmu = \"x.fmu\""), &h).err().unwrap();
+        assert!(
+            matches!(e, ModelError::NativeNeedsNativeFeeder { .. }),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn error_chain_leaves_out_causes_already_in_the_message() {
+        #[derive(Debug, thiserror::Error)]
+        #[error("reading x.csv: no such file")]
+        struct Inner(#[source] std::io::Error);
+        #[derive(Debug, thiserror::Error)]
+        #[error("simulating")]
+        struct Outer(#[source] Inner);
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        assert_eq!(
+            error_chain(&Outer(Inner(io))),
+            "simulating: reading x.csv: no such file"
+        );
+    }
+}
