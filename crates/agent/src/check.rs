@@ -293,6 +293,15 @@ pub fn check(spec: &EnvSpec, vars: &VariableTable) -> Vec<Problem> {
             (None, Some(b)) => c.bins(format!("observation[{i}].bins"), b),
             _ => {}
         }
+        if let Some([lo, hi]) = o.range {
+            if !(lo < hi) {
+                c.problem(
+                    format!("observation[{i}].range"),
+                    format!("[{lo}, {hi}]"),
+                    "needs low < high",
+                );
+            }
+        }
         if let Some(b) = &o.history_bins {
             c.bins(format!("observation[{i}].history_bins"), b);
             if b.needs_history() {

@@ -240,7 +240,14 @@ impl EnvConfig {
             s.randomize.clear();
         }
         s.action[0].values = self.actions.clone();
-        s.observation[0].levels = Some(self.rpl.levels());
+        let levels = self.rpl.levels();
+        if let Some([lo, hi]) = &mut s.observation[0].range {
+            for &l in &levels {
+                *lo = lo.min(l);
+                *hi = hi.max(l);
+            }
+        }
+        s.observation[0].levels = Some(levels);
         s.observation[1].bins = Some(bin_spec(binning));
         s.episode.reward_on_done = Some(self.overshoot_reward);
         s.episode.done_ends = match self.termination {
@@ -282,5 +289,16 @@ mod tests {
         assert_eq!(det.parameters["tcl*.theta_a"], ParamValue::Number(30.0));
         assert_eq!(det.parameters["t_ref_step"], ParamValue::Number(100.0));
         assert_eq!(det.observation[0].levels, Some(vec![1.4, 1.1]));
+        let high = EnvConfig {
+            rpl: RplProfile::Constant { height: 5.0 },
+            ..EnvConfig::default()
+        }
+        .to_spec(0, &Binning::default())
+        .unwrap();
+        assert_eq!(
+            high.observation[0].range,
+            Some([0.0, 5.0]),
+            "range covers the RPL"
+        );
     }
 }

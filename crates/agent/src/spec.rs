@@ -146,6 +146,11 @@ pub struct ObservationSpec {
     /// Bins used while collecting Q-learning history for data-driven `bins`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub history_bins: Option<BinSpec>,
+    /// `[low, high]`: the bounds of the variable, for front ends that
+    /// declare an observation space (the Python module's Gymnasium `Box`);
+    /// unbounded without it. Not a clip: the agent sees the model's values.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range: Option<[f64; 2]>,
 }
 
 /// When a true `done` ends the episode.
