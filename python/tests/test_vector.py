@@ -1,0 +1,89 @@
+"""VectorEnv: Gymnasium 1.x next-step autoreset, seeds, parallel stepping."""
+
+import threading
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tclrl
+
+
+def test_vector_env_is_a_gymnasium_vector_env_with_next_step_autoreset():
+    venv = tclrl.VectorEnv(tclrl.feeder_spec(dt=5.0, length=15.0), 3)
+    assert isinstance(venv, gym.vector.VectorEnv)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert venv.action_space == gym.spaces.MultiDiscrete([5, 5, 5])
+    obs, info = venv.reset(seed=10)
+    assert obs.shape == (3, 2) and list(info["seed"]) == [10, 11, 12]
+    for _ in range(2):
+        obs, rew, term, trunc, info = venv.step(np.array([1, 2, 3]))
+        assert not trunc.any() and info == {}
+    obs, rew, term, trunc, info = venv.step([1, 2, 3])
+    assert trunc.all() and not term.any()
+    obs, rew, term, trunc, info = venv.step([4, 4, 4])
+    assert list(rew) == [0.0, 0.0, 0.0] and not (term | trunc).any()
+    assert info["_seed"].all() and obs in venv.observation_space
+
+
+def test_sub_environments_replay_the_single_environments_episodes():
+    spec = tclrl.feeder_spec(dt=5.0, length=20.0)
+    venv = tclrl.VectorEnv(spec, 2)
+    single = tclrl.FeederEnv(dt=5.0, length=20.0)
+    vobs, _ = venv.reset(seed=[4, 9])
+    sobs, _ = single.reset(seed=9)
+    assert np.array_equal(vobs[1], sobs)
+    actions = [0, 1, 2, 3]
+    for episode in range(2):
+        for a in actions:
+            vobs, vrew, *_ = venv.step([a, a])
+            sobs, srew, *_ = single.step(a)
+            assert np.array_equal(vobs[1], sobs) and vrew[1] == srew
+        vobs, _, _, _, info = venv.step([0, 0])  # autoreset with the next seed
+        sobs, sinfo = single.reset()
+        assert np.array_equal(vobs[1], sobs) and info["seed"][1] == sinfo["seed"]
+
+
+def test_errors_name_the_sub_environment_and_reset_it_next(feeder_fmu):
+    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=feeder_fmu, parameters={"T_v": 0.0}), 2)
+    venv.reset(seed=0)
+    with pytest.raises(tclrl.SimulationError, match=r"(?s)sub-environment 0: .*step size 0 too small"):
+        venv.step([0, 0])
+    with pytest.raises(tclrl.ConfigError, match="3 actions for 2 sub-environments"):
+        venv.step([0, 0, 0])
+    venv.close()
+    with pytest.raises(tclrl.TclrlError, match="closed"):
+        venv.step([0, 0])
+
+
+def test_make_vec_uses_the_rust_vector_env():
+    venv = gym.make_vec("tclrl/Feeder-v0", num_envs=2, vectorization_mode="vector_entry_point", dt=5.0)
+    assert isinstance(venv.unwrapped, tclrl.VectorEnv)
+    venv.reset(seed=0)
+    venv.step(venv.action_space.sample())
+    venv.close()
+
+
+def test_step_releases_the_gil(feeder_fmu):
+    """Another Python thread runs while the sub-environments step."""
+    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=feeder_fmu), 2)
+    venv.reset(seed=0)
+    ticks = []
+    stop = threading.Event()
+
+    def ticker():
+        while not stop.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0)
+
+    t = threading.Thread(target=ticker)
+    t.start()
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.3:
+        obs, rew, term, trunc, info = venv.step([1, 2])
+        steps += 1
+    stop.set()
+    t.join()
+    assert steps > 100 and len(ticks) > 100
