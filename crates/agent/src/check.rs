@@ -294,7 +294,7 @@ pub fn check(spec: &EnvSpec, vars: &VariableTable) -> Vec<Problem> {
             _ => {}
         }
         if let Some([lo, hi]) = o.range {
-            if !(lo < hi) {
+            if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
                 c.problem(
                     format!("observation[{i}].range"),
                     format!("[{lo}, {hi}]"),

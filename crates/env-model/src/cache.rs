@@ -79,7 +79,7 @@ pub fn cached_export(
         .map_err(|e| ModelError::Export {
             class: class.to_string(),
             source_path: source.to_path_buf(),
-            source: e,
+            source: Box::new(e),
         });
     if let Err(e) = exported {
         let _ = std::fs::remove_file(&tmp);

@@ -30,7 +30,7 @@ pub enum ModelError {
     Open {
         path: PathBuf,
         #[source]
-        source: fmi2::Fmi2Error,
+        source: Box<fmi2::Fmi2Error>,
     },
     #[error("{env}: --backend native needs simulator = \"native-feeder\" (the only native model); drop --backend to run the file's model")]
     NativeNeedsNativeFeeder { env: String },
@@ -50,7 +50,7 @@ pub enum ModelError {
         class: String,
         source_path: PathBuf,
         #[source]
-        source: modelica_fmu::ExportError,
+        source: Box<modelica_fmu::ExportError>,
     },
     /// Reading a source or writing into the cache failed.
     #[error("{what} {}", path.display())]
@@ -86,7 +86,7 @@ impl Model {
     pub fn open_fmu(path: &Path) -> Result<Model, ModelError> {
         let fmu = fmi2::Fmu::open(path).map_err(|source| ModelError::Open {
             path: path.to_path_buf(),
-            source,
+            source: Box::new(source),
         })?;
         Ok(Model::Fmu {
             fmu: Arc::new(fmu),

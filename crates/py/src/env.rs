@@ -12,6 +12,15 @@ use crate::core::{Core, Layout};
 use crate::errors::{agent_error, config_error, no_panic, ResetNeeded};
 use crate::spec::PySpec;
 
+/// What `step` returns: `(obs, reward, terminated, truncated, info)`.
+type StepTuple<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    f64,
+    bool,
+    bool,
+    Bound<'py, PyDict>,
+);
+
 #[pyclass(module = "tclrl._core", name = "Env")]
 pub struct PyEnv {
     /// Never locked: `&mut self` gives exclusive access (`get_mut`); the
@@ -108,17 +117,7 @@ impl PyEnv {
     }
 
     /// One step: `(obs, reward, terminated, truncated, info)`.
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        action: i64,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f64>>,
-        f64,
-        bool,
-        bool,
-        Bound<'py, PyDict>,
-    )> {
+    fn step<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<StepTuple<'py>> {
         let core = self.core()?;
         let r = match no_panic(|| core.step(action)) {
             Ok(Ok(r)) => r,

@@ -27,7 +27,6 @@ fn pool() -> PyResult<&'static rayon::ThreadPool> {
         rayon::ThreadPoolBuilder::new()
             .num_threads(std::thread::available_parallelism().map_or(1, |n| n.get()))
             .thread_name(|i| format!("tclrl-vec-{i}"))
-            .use_current_thread()
             .build()
             .or_else(|_| {
                 // This thread already belongs to another pool: workers only.
