@@ -1,8 +1,8 @@
 //! The native feeder as a [`simulator::Simulator`], with the FMU's variable
 //! names, causalities and declaration order (`modelica/TCLGrid.mo` exported
-//! by our exporter), so an environment file written for the feeder FMU runs
-//! unchanged on `simulator = "native-feeder"`. Array-style names
-//! (`tcl[7].u`) are accepted as aliases of `tcl7.u`.
+//! by our exporter: `tcl[7].u`), so an environment file written for the
+//! feeder FMU runs unchanged on `simulator = "native-feeder"`. The scalar
+//! names of FMUs exported before arrays (`tcl7.u`) are accepted as aliases.
 
 use simulator::{
     Capabilities, Causality, SimError, Simulator, StepOutcome, VarId, VarType, Variability,
@@ -108,7 +108,7 @@ impl NativeFeeder {
             |name: String, vt| var(name, Causality::Local, Variability::Continuous, vt, None);
         for i in 0..n {
             push(
-                local(format!("tcl{}.P", i + 1), VarType::Real),
+                local(format!("tcl[{}].P", i + 1), VarType::Real),
                 Slot::TclP(i),
             );
         }
@@ -127,7 +127,7 @@ impl NativeFeeder {
         push(local("v_set".into(), VarType::Real), Slot::VSet);
         for i in 0..n {
             for p in TCL_PARAMETER_NAMES {
-                let name = format!("tcl{}.{p}", i + 1);
+                let name = format!("tcl[{}].{p}", i + 1);
                 let vt = if p == "on_start" {
                     VarType::Boolean
                 } else {
@@ -137,16 +137,16 @@ impl NativeFeeder {
                 push(var(name, c, v, vt, start), Slot::Parameter);
             }
             push(
-                local(format!("tcl{}.v", i + 1), VarType::Real),
+                local(format!("tcl[{}].v", i + 1), VarType::Real),
                 Slot::TclV(i),
             );
             push(
-                local(format!("tcl{}.theta", i + 1), VarType::Real),
+                local(format!("tcl[{}].theta", i + 1), VarType::Real),
                 Slot::Theta(i),
             );
             push(
                 var(
-                    format!("tcl{}.on", i + 1),
+                    format!("tcl[{}].on", i + 1),
                     Causality::Local,
                     Variability::Discrete,
                     VarType::Boolean,
@@ -159,9 +159,9 @@ impl NativeFeeder {
         let aliases: Vec<(String, VarId)> = table
             .iter()
             .filter_map(|(id, v)| {
-                let rest = v.name.strip_prefix("tcl")?;
-                let (idx, field) = rest.split_once('.')?;
-                Some((format!("tcl[{idx}].{field}"), id))
+                let rest = v.name.strip_prefix("tcl[")?;
+                let (idx, field) = rest.split_once("].")?;
+                Some((format!("tcl{idx}.{field}"), id))
             })
             .collect();
         for (alias, id) in aliases {
@@ -340,8 +340,8 @@ mod tests {
         assert_eq!(t.name(VarId(0)), "k_in");
         let u = t.expand("tcl*.u");
         assert_eq!(u.len(), 20);
-        assert_eq!(t.name(u[1]), "tcl2.u");
-        assert_eq!(t.name(u[9]), "tcl10.u");
+        assert_eq!(t.name(u[1]), "tcl[2].u");
+        assert_eq!(t.name(u[9]), "tcl[10].u");
         assert_eq!(t.lookup("tcl[7].u").unwrap(), t.lookup("tcl7.u").unwrap());
         assert_eq!(t.expand("tcl[*].u").len(), 20);
         assert_eq!(
