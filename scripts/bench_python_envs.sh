@@ -2,8 +2,10 @@
 # tclrl's Python environments (tclrl.FeederEnv native and FMU,
 # tclrl.VectorEnv with 1 and 2 sub-environments) against fmugym on the same
 # exported feeder FMU: random-action env.step loops, env.reset, and the
-# Python-side overhead (env.step minus the same loop run in Rust), in
-# paired rounds. Not part of the test suite (a few minutes).
+# Python-side overhead (env.step minus the same loop run in Rust), and, as
+# the ceiling of VectorEnv's speed-up on a shared machine, two independent
+# single-environment processes at once, in paired rounds. Not part of the
+# test suite (about 4 minutes).
 #
 # Works from a clean clone: builds tclrl and exports fmus/Feeder.fmu
 # (scripts/bench/prepare_tclrl.sh), installs the package into .venv
@@ -21,7 +23,7 @@ while [ $# -gt 0 ]; do
     case "$1" in
         --rounds) rounds=$2; shift 2 ;;
         --no-build) build=0; shift ;;
-        -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
         *) echo "unknown argument: $1" >&2; exit 2 ;;
     esac
 done

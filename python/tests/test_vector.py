@@ -1,5 +1,7 @@
 """VectorEnv: Gymnasium 1.x next-step autoreset, seeds, parallel stepping."""
 
+import bisect
+import sys
 import threading
 import time
 
@@ -65,9 +67,16 @@ def test_make_vec_uses_the_rust_vector_env():
     venv.close()
 
 
-def test_step_releases_the_gil(feeder_fmu):
-    """Another Python thread runs while the sub-environments step."""
-    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=feeder_fmu), 2)
+@pytest.mark.parametrize("num_envs", [1, 2])
+def test_step_releases_the_gil(feeder_fmu, num_envs):
+    """Another Python thread runs *during* vector steps. A thread reads the
+    clock only while it holds the GIL, and with a long switch interval the
+    main thread gives the GIL up only where it releases it itself: a tick
+    strictly inside a step's interval means the step ran without the GIL.
+    (Holding the GIL, as a single `FeederEnv.step` does, leaves at most a
+    forced switch or two in the whole loop.)"""
+    # Long steps (one 200 s step of the FMU each) leave the other thread time to get in.
+    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=feeder_fmu, dt=200.0, length=200.0), num_envs)
     venv.reset(seed=0)
     ticks = []
     stop = threading.Event()
@@ -77,13 +86,19 @@ def test_step_releases_the_gil(feeder_fmu):
             ticks.append(time.perf_counter())
             time.sleep(0)
 
+    intervals = []
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1.0)
     t = threading.Thread(target=ticker)
     t.start()
-    steps = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < 0.3:
-        obs, rew, term, trunc, info = venv.step([1, 2])
-        steps += 1
-    stop.set()
-    t.join()
-    assert steps > 100 and len(ticks) > 100
+    try:
+        for _ in range(200):
+            t0 = time.perf_counter()
+            venv.step([1] * num_envs)
+            intervals.append((t0, time.perf_counter()))
+    finally:
+        stop.set()
+        t.join()
+        sys.setswitchinterval(switch)
+    with_ticks = sum(1 for a, b in intervals if bisect.bisect_left(ticks, b) > bisect.bisect_right(ticks, a))
+    assert with_ticks >= 20, f"{len(ticks)} ticks, during {with_ticks} of {len(intervals)} steps"

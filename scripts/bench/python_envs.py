@@ -31,11 +31,24 @@ TOOLS = {
     "tclrl-reset": ("tclrl", 20_000),
     "fmugym": ("fmugym", 20_000),
     "fmugym-reset": ("fmugym", 300),
+    # Two tclrl-vec1 processes at once: what the machine gives two
+    # independent threads in this round (no synchronisation), the ceiling
+    # of the VectorEnv speed-up on a shared machine.
+    "two-processes": ("tclrl", 20_000),
 }
 
 
 def run(python, tool, fmu, steps):
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
+    if tool == "two-processes":
+        args = [python, str(WORKER), "--tool", "tclrl-vec1", "--fmu", fmu, "--steps", str(steps)]
+        procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                 for _ in range(2)]
+        outs = [p.communicate() for p in procs]
+        if any(p.returncode != 0 for p in procs):
+            sys.exit(f"{tool} failed:\n{outs[0][1]}{outs[1][1]}")
+        each = [json.loads(o.strip().splitlines()[-1]) for o, _ in outs]
+        return {"steps_per_s": sum(e["steps_per_s"] for e in each)}
     out = subprocess.run(
         [python, str(WORKER), "--tool", tool, "--fmu", fmu, "--steps", str(steps)],
         capture_output=True, text=True, env=env,
@@ -55,6 +68,7 @@ def ratios(r):
         "overhead_native_us": r["tclrl-native"]["us_per_step"] - r["tclrl-native"]["rust_us_per_step"],
         "overhead_fmu_us": r["tclrl-fmu"]["us_per_step"] - r["tclrl-fmu"]["rust_us_per_step"],
         "vec2_vs_vec1_fmu": r["tclrl-vec2"]["steps_per_s"] / r["tclrl-vec1"]["steps_per_s"],
+        "two_processes_vs_vec1_fmu": r["two-processes"]["steps_per_s"] / r["tclrl-vec1"]["steps_per_s"],
         "vec2_vs_feederenv_fmu": r["tclrl-vec2"]["steps_per_s"] / single_fmu,
         "vec2_vs_vec1_native": r["tclrl-vec2-native"]["steps_per_s"] / r["tclrl-vec1-native"]["steps_per_s"],
         "vec2_vs_feederenv_native": r["tclrl-vec2-native"]["steps_per_s"] / single_native,

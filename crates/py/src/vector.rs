@@ -17,24 +17,19 @@ use crate::env::{layout_dict, training_option};
 use crate::errors::{config_error, no_panic, panic_text, raise, Kind, ResetNeeded};
 use crate::spec::PySpec;
 
-/// One pool for every `VecEnv` of the process, one thread per core; the
-/// thread that creates it is its first worker, so a step called from that
-/// thread runs its share of the sub-environments itself instead of
-/// waiting for a wake-up.
+/// One pool for every `VecEnv` of the process, with a worker thread per
+/// core but one: the calling thread steps its own share of the
+/// sub-environments (see [`PyVecEnv::each`]), so a vector step of two
+/// sub-environments on two cores wakes one thread, not two, and the caller
+/// never sleeps while the other core has work.
 fn pool() -> PyResult<&'static rayon::ThreadPool> {
     static POOL: OnceLock<Result<rayon::ThreadPool, String>> = OnceLock::new();
     POOL.get_or_init(|| {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         rayon::ThreadPoolBuilder::new()
-            .num_threads(std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .num_threads(cores.saturating_sub(1).max(1))
             .thread_name(|i| format!("tclrl-vec-{i}"))
             .build()
-            .or_else(|_| {
-                // This thread already belongs to another pool: workers only.
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(std::thread::available_parallelism().map_or(1, |n| n.get()))
-                    .thread_name(|i| format!("tclrl-vec-{i}"))
-                    .build()
-            })
             .map_err(|e| e.to_string())
     })
     .as_ref()
@@ -134,20 +129,33 @@ impl PyVecEnv {
         }
     }
 
-    /// Run `f` on every sub-environment (in parallel when there are
-    /// several), without the GIL.
+    /// Run `f` on every sub-environment without the GIL, split into one
+    /// contiguous share per thread: the first share on the calling thread,
+    /// the others spawned on the pool (`in_place_scope` runs its body here
+    /// and waits for what it spawned). Which thread steps a sub-environment
+    /// changes nothing in its numbers.
     fn each(&mut self, py: Python<'_>, f: impl Fn(&mut Sub, usize) + Sync) -> PyResult<()> {
         let subs = self.subs.get_mut().unwrap_or_else(|e| e.into_inner());
         if subs.len() == 1 {
-            subs[0].guarded(|s| f(s, 0));
+            py.detach(|| subs[0].guarded(|s| f(s, 0)));
             return Ok(());
         }
         let pool = pool()?;
+        let share = subs.len().div_ceil(pool.current_num_threads() + 1);
+        let f = &f;
+        let run = move |first: usize, part: &mut [Sub]| {
+            for (j, s) in part.iter_mut().enumerate() {
+                s.guarded(|s| f(s, first + j));
+            }
+        };
         py.detach(|| {
-            pool.install(|| {
-                subs.par_iter_mut()
-                    .enumerate()
-                    .for_each(|(i, s)| s.guarded(|s| f(s, i)))
+            let mut shares = subs.chunks_mut(share);
+            let own = shares.next().unwrap_or_default();
+            pool.in_place_scope(|scope| {
+                for (c, part) in shares.enumerate() {
+                    scope.spawn(move |_| run((c + 1) * share, part));
+                }
+                run(0, own);
             })
         });
         Ok(())
