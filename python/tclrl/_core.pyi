@@ -28,8 +28,10 @@ class Spec:
     `VecEnv` instances are made from it."""
 
     @staticmethod
-    def feeder(backend: str, settings: str, fmu: str | PathLike[str] | None = None) -> Spec:
-        """The paper's feeder; `settings` is a JSON object of the `[env]` keys."""
+    def feeder(
+        backend: str, settings: str, fmu: str | PathLike[str] | None = None, tcls: int | None = None
+    ) -> Spec:
+        """The paper's feeder of `tcls` TCLs (default 20); `settings` is a JSON object of the `[env]` keys."""
     @staticmethod
     def from_file(path: str | PathLike[str], fmu: str | PathLike[str] | None = None) -> Spec:
         """An environment file."""

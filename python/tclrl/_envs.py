@@ -16,7 +16,9 @@ from tclrl import _core
 EnvSource = Union[str, "os.PathLike[str]", Mapping[str, Any], _core.Spec]
 
 
-def feeder_spec(backend: str = "native", fmu: str | os.PathLike[str] | None = None, **settings: Any) -> _core.Spec:
+def feeder_spec(
+    backend: str = "native", fmu: str | os.PathLike[str] | None = None, tcls: int | None = None, **settings: Any
+) -> _core.Spec:
     """The paper's feeder as a :class:`tclrl.Spec`.
 
     ``backend="native"`` runs the Rust reference model; ``"fmu"`` the FMU at
@@ -29,8 +31,13 @@ def feeder_spec(backend: str = "native", fmu: str | os.PathLike[str] | None = No
     (``"stochastic"`` or ``"deterministic"``), ``actions``, ``reward_scale``,
     ``overshoot_limit``, ``overshoot_reward``, ``termination``
     (``"training_only"``, ``"always"``, ``"never"``), ``parameters``.
+    ``tcls`` is the number of TCLs of the native feeder or of the exported
+    one (default 20; an FMU given by ``fmu`` has its own). The settings are
+    the paper's, for 20 TCLs: on a feeder of another size their reference
+    powers, RPL levels, power bins and observation bounds scale by
+    ``n / 20``, as in the CLI's experiments.
     """
-    return _core.Spec.feeder(backend, json.dumps(settings), None if fmu is None else os.fspath(fmu))
+    return _core.Spec.feeder(backend, json.dumps(settings), None if fmu is None else os.fspath(fmu), tcls)
 
 
 def env_spec(env: EnvSource, fmu: str | os.PathLike[str] | None = None) -> _core.Spec:
@@ -115,7 +122,7 @@ class TclrlEnv(gym.Env):
 
 
 class FeederEnv(TclrlEnv):
-    """The paper's feeder: 20 TCLs, a voltage controller whose gain ``k`` is
+    """The paper's feeder: 20 TCLs (``tcls``), a voltage controller whose gain ``k`` is
     the action (default ``[0.1, 0.5, 1, 2, 7]``), observation
     ``[P_ref, P_total]``, reward ``-1000 (P_total - P_ref)^2``, the episode
     ends with -1000 when ``P_total > P_ref + 1`` (in training episodes), 200
@@ -127,9 +134,10 @@ class FeederEnv(TclrlEnv):
         backend: str = "native",
         fmu: str | os.PathLike[str] | None = None,
         render_mode: str | None = None,
+        tcls: int | None = None,
         **settings: Any,
     ) -> None:
-        super().__init__(feeder_spec(backend, fmu, **settings), render_mode)
+        super().__init__(feeder_spec(backend, fmu, tcls, **settings), render_mode)
 
 
 class FmuEnv(TclrlEnv):

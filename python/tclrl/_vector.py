@@ -74,9 +74,15 @@ class VectorEnv(GymVectorEnv):
         self._core.close()
 
 
-def feeder_vector(num_envs: int, backend: str = "native", fmu: str | os.PathLike[str] | None = None, **settings: Any) -> VectorEnv:
+def feeder_vector(
+    num_envs: int,
+    backend: str = "native",
+    fmu: str | os.PathLike[str] | None = None,
+    tcls: int | None = None,
+    **settings: Any,
+) -> VectorEnv:
     """`gymnasium.make_vec("tclrl/Feeder-v0", num_envs, vectorization_mode="vector_entry_point", ...)`."""
-    return VectorEnv(feeder_spec(backend, fmu, **settings), num_envs)
+    return VectorEnv(feeder_spec(backend, fmu, tcls, **settings), num_envs)
 
 
 def fmu_vector(num_envs: int, env: EnvSource, fmu: str | os.PathLike[str] | None = None) -> VectorEnv:

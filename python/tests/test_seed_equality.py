@@ -10,10 +10,12 @@ import tclrl
 from conftest import run_cli
 
 
-def cli_sweep(tclrl_bin, out, backend, feeder_fmu):
+def cli_sweep(tclrl_bin, out, backend, feeder_fmu, tcls=None):
     args = ["sweep", "--backend", backend, "--seed", 5, "--set", "episodes=2", "--set", "evaluate_episodes=0"]
     if backend == "fmu":
         args += ["--fmu", feeder_fmu]
+    if tcls is not None:
+        args += ["--tcls", tcls]
     run_cli(tclrl_bin, *args, "--quiet", "--out", out)
     with open(out / "episodes.csv") as f:
         rows = [r for r in csv.DictReader(f) if float(r["k"]) == 2.0]
@@ -24,11 +26,14 @@ def cli_sweep(tclrl_bin, out, backend, feeder_fmu):
     return rows, header, traj
 
 
-@pytest.mark.parametrize("backend", ["native", "fmu"])
-def test_python_replays_the_clis_episodes_with_their_seeds(tmp_path, tclrl_bin, feeder_fmu, backend):
-    rows, header, traj = cli_sweep(tclrl_bin, tmp_path / backend, backend, feeder_fmu)
+@pytest.mark.parametrize("backend,tcls", [("native", None), ("fmu", None), ("native", 200)])
+def test_python_replays_the_clis_episodes_with_their_seeds(tmp_path, tclrl_bin, feeder_fmu, backend, tcls):
+    """With 200 TCLs the settings' reference powers and bins scale by 10 in both."""
+    rows, header, traj = cli_sweep(tclrl_bin, tmp_path / backend, backend, feeder_fmu, tcls)
     assert len(rows) == 2
-    env = tclrl.FeederEnv(backend=backend, fmu=feeder_fmu if backend == "fmu" else None)
+    env = tclrl.FeederEnv(backend=backend, fmu=feeder_fmu if backend == "fmu" else None, tcls=tcls)
+    if tcls == 200:
+        assert list(env.observation_space.high) == [40.0, 40.0]
     k2 = env.action_values.index((2.0,))
     for i, row in enumerate(rows):
         env.reset(seed=int(row["seed"]), options={"training": False})
@@ -55,3 +60,19 @@ def test_the_feeder_fmu_exported_from_the_packages_own_source_is_the_checkouts(f
         for a in [1, 3, 4, 0, 2] * 8:
             env.step(a)
     assert np.array_equal(embedded.trajectory()["P_total"], checkout.trajectory()["P_total"])
+
+
+def test_a_feeder_of_another_size_is_exported_from_the_packages_source_and_matches_the_native_one():
+    fmu = tclrl.FeederEnv(backend="fmu", tcls=30, init="deterministic")
+    native = tclrl.FeederEnv(tcls=30, init="deterministic")
+    assert fmu.tclrl_spec.fmu_path is not None and list(fmu.observation_space.high) == [6.0, 6.0]
+    for env in (fmu, native):
+        env.reset(seed=2)
+        for a in [1, 3, 4, 0, 2] * 8:
+            env.step(a)
+    a, b = fmu.trajectory()["P_total"], native.trajectory()["P_total"]
+    assert len(a) == 41 and np.max(np.abs(a - b)) < 1e-6
+    with pytest.raises(tclrl.ConfigError, match="the FMU has its own number of TCLs"):
+        tclrl.FeederEnv(backend="fmu", fmu=fmu.tclrl_spec.fmu_path, tcls=30)
+    with pytest.raises(tclrl.ConfigError, match="tcls=0: a feeder has 1 to 100000 TCLs"):
+        tclrl.FeederEnv(tcls=0)

@@ -7,6 +7,8 @@ use std::time::Instant;
 
 use sha2::{Digest, Sha256};
 
+use modelica_fmu::StructuralParameters;
+
 use crate::ModelError;
 
 /// `modelica/TCLGrid.mo`, the feeder's Modelica source, as built into this binary.
@@ -46,6 +48,24 @@ pub fn cached_export(
     exporter_id: &[u8],
     quiet: bool,
 ) -> Result<PathBuf, ModelError> {
+    cached_export_with(
+        source,
+        class,
+        &StructuralParameters::new(),
+        exporter_id,
+        quiet,
+    )
+}
+
+/// [`cached_export`] with structural parameters fixed at export (e.g.
+/// `n = 200`, the feeder's number of TCLs), which are part of the cache key.
+pub fn cached_export_with(
+    source: &Path,
+    class: &str,
+    structural: &StructuralParameters,
+    exporter_id: &[u8],
+    quiet: bool,
+) -> Result<PathBuf, ModelError> {
     let text = std::fs::read(source).map_err(|e| ModelError::Io {
         what: "reading",
         path: source.to_path_buf(),
@@ -56,6 +76,9 @@ pub fn cached_export(
     h.update(class.as_bytes());
     h.update(exporter_id);
     h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    for (name, value) in structural {
+        h.update(format!("\n{name}={value}").as_bytes());
+    }
     let key = hex(&h.finalize()[..8]);
     let dir = cache_dir().join("fmus");
     let safe: String = class
@@ -75,12 +98,18 @@ pub fn cached_export(
     // process (another worker, another notebook) never opens half an FMU.
     let tmp = dir.join(format!(".{safe}-{key}.{}.tmp.fmu", std::process::id()));
     let started = Instant::now();
-    let exported = modelica_fmu::export(source, class, &tmp, &fmu_codegen::BuildOptions::default())
-        .map_err(|e| ModelError::Export {
-            class: class.to_string(),
-            source_path: source.to_path_buf(),
-            source: Box::new(e),
-        });
+    let exported = modelica_fmu::export_with(
+        source,
+        class,
+        structural,
+        &tmp,
+        &fmu_codegen::BuildOptions::default(),
+    )
+    .map_err(|e| ModelError::Export {
+        class: class.to_string(),
+        source_path: source.to_path_buf(),
+        source: Box::new(e),
+    });
     if let Err(e) = exported {
         let _ = std::fs::remove_file(&tmp);
         return Err(e);
@@ -105,6 +134,16 @@ pub fn cached_export(
 /// first use (the source is written to `<cache>/sources/` first, so export
 /// messages can point at its lines).
 pub fn embedded_feeder_fmu(exporter_id: &[u8], quiet: bool) -> Result<PathBuf, ModelError> {
+    embedded_feeder_fmu_sized(None, exporter_id, quiet)
+}
+
+/// [`embedded_feeder_fmu`] with `tcls` TCLs (the structural parameter `n`;
+/// None: the source's default, the paper's 20).
+pub fn embedded_feeder_fmu_sized(
+    tcls: Option<usize>,
+    exporter_id: &[u8],
+    quiet: bool,
+) -> Result<PathBuf, ModelError> {
     let digest = hex(&Sha256::digest(FEEDER_MODELICA.as_bytes())[..8]);
     let source = cache_dir()
         .join("sources")
@@ -119,7 +158,11 @@ pub fn embedded_feeder_fmu(exporter_id: &[u8], quiet: bool) -> Result<PathBuf, M
         })?;
         outfile::write_atomic(&source, FEEDER_MODELICA.as_bytes())?;
     }
-    cached_export(&source, FEEDER_CLASS, exporter_id, quiet)
+    let mut structural = StructuralParameters::new();
+    if let Some(n) = tcls {
+        structural.insert("n".to_string(), n as i64);
+    }
+    cached_export_with(&source, FEEDER_CLASS, &structural, exporter_id, quiet)
 }
 
 #[cfg(test)]

@@ -15,12 +15,16 @@ use agent::{EnvSpec, SimulatorFactory};
 use simulator::{Capabilities, SimError, Simulator, VariableTable};
 use tcl_model::NativeFeeder;
 
-pub use cache::{cache_dir, cached_export, embedded_feeder_fmu, FEEDER_CLASS, FEEDER_MODELICA};
+pub use cache::{
+    cache_dir, cached_export, cached_export_with, embedded_feeder_fmu, embedded_feeder_fmu_sized,
+    FEEDER_CLASS, FEEDER_MODELICA,
+};
 
 /// The built-in models an environment file can name with `simulator = ...`.
 pub const BUILT_IN: &[&str] = &["native-feeder"];
 
-/// TCLs of the native feeder (the paper's feeder).
+/// TCLs of the native feeder an environment file's `simulator =
+/// "native-feeder"` runs on (the paper's feeder).
 pub const NATIVE_FEEDER_TCLS: usize = 20;
 
 /// Everything that can go wrong finding, exporting or opening a model.
@@ -77,8 +81,14 @@ pub enum Backend {
 /// The model an environment file runs on.
 #[derive(Clone)]
 pub enum Model {
-    Native,
-    Fmu { fmu: Arc<fmi2::Fmu>, path: PathBuf },
+    /// The native feeder of `tcls` TCLs.
+    Native {
+        tcls: usize,
+    },
+    Fmu {
+        fmu: Arc<fmi2::Fmu>,
+        path: PathBuf,
+    },
 }
 
 impl Model {
@@ -96,7 +106,10 @@ impl Model {
 
     pub fn describe(&self) -> String {
         match self {
-            Model::Native => "the native feeder (simulator = \"native-feeder\")".into(),
+            Model::Native {
+                tcls: NATIVE_FEEDER_TCLS,
+            } => "the native feeder (simulator = \"native-feeder\")".into(),
+            Model::Native { tcls } => format!("the native feeder of {tcls} TCLs"),
             Model::Fmu { fmu, path } => format!(
                 "{} ({})",
                 fmu.model_description().model_name,
@@ -107,14 +120,14 @@ impl Model {
 
     pub fn variables(&self) -> VariableTable {
         match self {
-            Model::Native => NativeFeeder::new(NATIVE_FEEDER_TCLS).variables().clone(),
+            Model::Native { tcls } => NativeFeeder::new(*tcls).variables().clone(),
             Model::Fmu { fmu, .. } => fmu_backend::variable_table(fmu.model_description()),
         }
     }
 
     pub fn capabilities(&self) -> Capabilities {
         match self {
-            Model::Native => NativeFeeder::new(NATIVE_FEEDER_TCLS).capabilities(),
+            Model::Native { tcls } => NativeFeeder::new(*tcls).capabilities(),
             Model::Fmu { fmu, .. } => fmu_backend::capabilities(fmu.model_description()),
         }
     }
@@ -122,7 +135,7 @@ impl Model {
     /// A new instance.
     pub fn instantiate(&self) -> Result<Box<dyn Simulator>, SimError> {
         match self {
-            Model::Native => Ok(Box::new(NativeFeeder::new(NATIVE_FEEDER_TCLS))),
+            Model::Native { tcls } => Ok(Box::new(NativeFeeder::new(*tcls))),
             Model::Fmu { fmu, .. } => Ok(Box::new(fmu_backend::FmuSimulator::new(fmu.clone())?)),
         }
     }
@@ -197,7 +210,9 @@ pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
         return Model::open_fmu(&path);
     }
     match spec.simulator.as_deref() {
-        Some("native-feeder") => Ok(Model::Native),
+        Some("native-feeder") => Ok(Model::Native {
+            tcls: NATIVE_FEEDER_TCLS,
+        }),
         Some(other) => Err(ModelError::NotBuiltIn {
             env,
             name: other.to_string(),
@@ -257,7 +272,7 @@ mod tests {
     #[test]
     fn the_native_feeder_is_built_in_and_other_names_get_a_suggestion() {
         let m = resolve(&spec("simulator = \"native-feeder\""), &how(&no_feeder)).unwrap();
-        assert!(matches!(m, Model::Native));
+        assert!(matches!(m, Model::Native { tcls: 20 }));
         assert!(m.variables().find("P_total").is_some());
         let e = resolve(&spec("simulator = \"native-feder\""), &how(&no_feeder))
             .err()

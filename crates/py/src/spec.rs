@@ -55,6 +55,9 @@ fn feeder_settings(json: &str) -> PyResult<EnvConfig> {
         .map_err(|e| config_error(format!("feeder settings: {e}")))
 }
 
+/// The largest feeder `tcls=` takes (the CLI's `--tcls` bound).
+const MAX_TCLS: usize = 100_000;
+
 /// FMUs that allow one instance per process and have one alive.
 static LIVE_SINGLE_INSTANCE: Mutex<Option<HashSet<PathBuf>>> = Mutex::new(None);
 
@@ -164,32 +167,51 @@ impl PySpec {
     /// the user cache on first use), `settings` a JSON object of the
     /// feeder settings (`dt`, `t_start`, `length`, `rpl`, `init`,
     /// `actions`, `reward_scale`, `overshoot_limit`, `overshoot_reward`,
-    /// `termination`, `parameters`).
+    /// `termination`, `parameters`), `tcls` the number of TCLs of the
+    /// native feeder or of the exported one (default 20; an FMU given by
+    /// `fmu` has its own). As in the CLI's experiments, the settings are
+    /// the paper's for 20 TCLs and their reference powers and power bins
+    /// scale with the feeder's size.
     #[staticmethod]
-    #[pyo3(signature = (backend, settings, fmu=None))]
+    #[pyo3(signature = (backend, settings, fmu=None, tcls=None))]
     fn feeder(
         py: Python<'_>,
         backend: &str,
         settings: &str,
         fmu: Option<PathBuf>,
+        tcls: Option<i64>,
     ) -> PyResult<PySpec> {
         let cfg = feeder_settings(settings)?;
-        let spec = cfg
-            .to_spec(0, &Binning::default())
-            .map_err(|e| agent_error(&e))?;
+        let tcls = tcls
+            .map(|n| {
+                usize::try_from(n)
+                    .ok()
+                    .filter(|n| (1..=MAX_TCLS).contains(n))
+                    .ok_or_else(|| {
+                        config_error(format!("tcls={n}: a feeder has 1 to {MAX_TCLS} TCLs"))
+                    })
+            })
+            .transpose()?;
         let label = format!("the feeder (backend \"{backend}\")");
         let model = match (backend, fmu) {
-            ("native", None) => Model::Native,
+            ("native", None) => Model::Native {
+                tcls: tcls.unwrap_or(agent::PAPER_TCLS),
+            },
             ("native", Some(_)) => {
                 return Err(config_error(
                     "fmu= is for backend=\"fmu\" (the native feeder needs no FMU)",
+                ))
+            }
+            ("fmu", Some(_)) if tcls.is_some() => {
+                return Err(config_error(
+                    "tcls= and fmu= together: the FMU has its own number of TCLs (drop fmu= to export the feeder with tcls TCLs)",
                 ))
             }
             ("fmu", Some(path)) => Model::open_fmu(&path).map_err(|e| model_error(&e))?,
             ("fmu", None) => {
                 let id = exporter_id(py);
                 let path = py
-                    .detach(|| env_model::embedded_feeder_fmu(&id, false))
+                    .detach(|| env_model::embedded_feeder_fmu_sized(tcls, &id, false))
                     .map_err(|e| model_error(&e))?;
                 Model::open_fmu(&path).map_err(|e| model_error(&e))?
             }
@@ -200,6 +222,18 @@ impl PySpec {
                 )))
             }
         };
+        // Counted from the variables, as `agent::feeder_size` counts them,
+        // without an instance (a one-instance-per-process FMU may have one).
+        let n = model.variables().expand("tcl*.u").len();
+        if n == 0 {
+            return Err(config_error(format!(
+                "{} has no TCL parameters `tcl*.u`, so it is not a feeder and the feeder settings do not apply to it: describe it in an environment file and use tclrl.FmuEnv (see `tclrl env template`)",
+                model.describe()
+            )));
+        }
+        let spec = cfg
+            .to_spec_for(0, &Binning::default(), n)
+            .map_err(|e| agent_error(&e))?;
         PySpec::new(spec, model, label)
     }
 
@@ -253,7 +287,7 @@ impl PySpec {
     #[getter]
     fn fmu_path(&self) -> Option<PathBuf> {
         match &self.model {
-            Model::Native => None,
+            Model::Native { .. } => None,
             Model::Fmu { path, .. } => Some(path.clone()),
         }
     }

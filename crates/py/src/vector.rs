@@ -10,7 +10,6 @@ use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use rayon::prelude::*;
 
 use crate::core::{Core, Layout, StepError};
 use crate::env::{layout_dict, training_option};
