@@ -7,6 +7,7 @@
 use std::fmt;
 use std::path::PathBuf;
 
+use crate::ffi::Interface;
 use crate::model_description::{Causality, Variability, VariableType};
 
 /// Status codes returned by FMI 2.0 functions (`fmi2Status`).
@@ -65,15 +66,24 @@ impl fmt::Display for Fmi2Status {
     }
 }
 
-/// Life-cycle phase of a co-simulation instance (FMI 2.0 section 4.2.4).
+/// Life-cycle phase of an instance (FMI 2.0 sections 4.2.4 and 3.2.3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Phase {
     /// After `fmi2Instantiate` or `fmi2Reset`.
     Instantiated,
     /// Between `fmi2EnterInitializationMode` and `fmi2ExitInitializationMode`.
     InitializationMode,
-    /// After `fmi2ExitInitializationMode`: `fmi2DoStep` may be called.
+    /// Co-simulation, after `fmi2ExitInitializationMode`: `fmi2DoStep` may
+    /// be called.
     StepMode,
+    /// Model exchange, after `fmi2ExitInitializationMode` or
+    /// `fmi2EnterEventMode`: discrete states are updated
+    /// (`fmi2NewDiscreteStates`).
+    EventMode,
+    /// Model exchange, after `fmi2EnterContinuousTimeMode`: the importer
+    /// integrates (`fmi2SetTime`, `fmi2SetContinuousStates`,
+    /// `fmi2GetDerivatives`, `fmi2GetEventIndicators`).
+    ContinuousTimeMode,
     /// After `fmi2Terminate`.
     Terminated,
     /// After a call returned `fmi2Error`: only getters, reset and free.
@@ -88,6 +98,8 @@ impl fmt::Display for Phase {
             Phase::Instantiated => "Instantiated",
             Phase::InitializationMode => "InitializationMode",
             Phase::StepMode => "StepMode",
+            Phase::EventMode => "EventMode",
+            Phase::ContinuousTimeMode => "ContinuousTimeMode",
             Phase::Terminated => "Terminated",
             Phase::Failed => "Failed (after fmi2Error)",
             Phase::Fatal => "Fatal (after fmi2Fatal)",
@@ -253,15 +265,52 @@ pub enum Fmi2Error {
         found: String,
     },
 
-    /// The FMU has no `CoSimulation` element.
-    #[error("{}", if *.model_exchange_only {
-        "the FMU is Model Exchange only (no CoSimulation element); this importer needs Co-Simulation"
-    } else {
-        "the FMU declares neither CoSimulation nor ModelExchange"
-    })]
-    NotCoSimulation {
-        /// True when a `ModelExchange` element is present.
-        model_exchange_only: bool,
+    /// The FMU declares neither a `CoSimulation` nor a `ModelExchange` element.
+    #[error(
+        "the FMU declares neither CoSimulation nor ModelExchange: there is nothing to instantiate"
+    )]
+    NoInterface,
+
+    /// An instance was asked for an interface the FMU does not declare.
+    #[error(
+        "the FMU has no {interface} interface (no {} element); it declares: {}",
+        match .interface { Interface::CoSimulation => "CoSimulation", Interface::ModelExchange => "ModelExchange" },
+        if .declared.is_empty() { "none usable".to_string() } else {
+            .declared.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
+        }
+    )]
+    InterfaceNotDeclared {
+        /// The interface asked for.
+        interface: Interface,
+        /// The usable interfaces of the FMU.
+        declared: Vec<Interface>,
+    },
+
+    /// The FMU declares the interface but its library does not export all
+    /// of that interface's functions.
+    #[error(
+        "the FMU declares the {interface} interface, but {library} does not export all of its \
+         functions (run `tclrl fmu validate --run` or set RUST_LOG=fmi2=warn to see which)"
+    )]
+    InterfaceUnavailable {
+        /// The interface.
+        interface: Interface,
+        /// The shared library.
+        library: PathBuf,
+    },
+
+    /// A model-exchange array (continuous states, derivatives, event
+    /// indicators, nominals) has another length than the model declares.
+    #[error("{operation}: the model has {expected} {what}, but {got} values were passed")]
+    WrongArrayLength {
+        /// The call.
+        operation: &'static str,
+        /// What the array holds, e.g. "continuous states".
+        what: &'static str,
+        /// The declared length.
+        expected: usize,
+        /// The slice's length.
+        got: usize,
     },
 
     /// No shared library for this platform in the archive.

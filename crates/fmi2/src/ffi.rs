@@ -45,8 +45,75 @@ type RawStatus = c_int;
 /// `fmi2String`.
 type FmiString = *const c_char;
 
+/// `fmi2Type::fmi2ModelExchange`.
+const FMI2_MODEL_EXCHANGE: c_int = 0;
 /// `fmi2Type::fmi2CoSimulation`.
 const FMI2_CO_SIMULATION: c_int = 1;
+
+/// Which FMI 2.0 interface an instance is created for (`fmi2Type`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Interface {
+    /// `fmi2ModelExchange`: the importer integrates the model's equations.
+    ModelExchange,
+    /// `fmi2CoSimulation`: the FMU integrates itself in `fmi2DoStep`.
+    CoSimulation,
+}
+
+impl Interface {
+    /// The `fmi2Type` enumeration value.
+    fn raw(self) -> c_int {
+        match self {
+            Interface::ModelExchange => FMI2_MODEL_EXCHANGE,
+            Interface::CoSimulation => FMI2_CO_SIMULATION,
+        }
+    }
+
+    /// The C name, e.g. `fmi2ModelExchange` (for call traces).
+    pub fn fmi_type_name(self) -> &'static str {
+        match self {
+            Interface::ModelExchange => "fmi2ModelExchange",
+            Interface::CoSimulation => "fmi2CoSimulation",
+        }
+    }
+}
+
+impl std::fmt::Display for Interface {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Interface::ModelExchange => "Model Exchange",
+            Interface::CoSimulation => "Co-Simulation",
+        })
+    }
+}
+
+/// `fmi2EventInfo` (FMI 2.0 section 3.2.2), as filled by
+/// `fmi2NewDiscreteStates`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default)]
+struct RawEventInfo {
+    new_discrete_states_needed: RawBoolean,
+    terminate_simulation: RawBoolean,
+    nominals_of_continuous_states_changed: RawBoolean,
+    values_of_continuous_states_changed: RawBoolean,
+    next_event_time_defined: RawBoolean,
+    next_event_time: c_double,
+}
+
+/// What `fmi2NewDiscreteStates` reported (`fmi2EventInfo` as Rust values).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EventInfo {
+    /// Another event iteration is needed (call `new_discrete_states` again).
+    pub new_discrete_states_needed: bool,
+    /// The model asks to end the simulation.
+    pub terminate_simulation: bool,
+    /// The nominal values of the continuous states changed.
+    pub nominals_of_continuous_states_changed: bool,
+    /// The continuous states were re-initialised: the integrator must
+    /// read them again and restart.
+    pub values_of_continuous_states_changed: bool,
+    /// The next time event, if the model has one scheduled.
+    pub next_event_time: Option<f64>,
+}
 
 /// `fmi2StatusKind`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -161,6 +228,12 @@ type GetRealStatusFn = unsafe extern "C" fn(Component, c_int, *mut c_double) -> 
 type GetIntegerStatusFn = unsafe extern "C" fn(Component, c_int, *mut c_int) -> RawStatus;
 type GetBooleanStatusFn = unsafe extern "C" fn(Component, c_int, *mut RawBoolean) -> RawStatus;
 type GetStringStatusFn = unsafe extern "C" fn(Component, c_int, *mut FmiString) -> RawStatus;
+type NewDiscreteStatesFn = unsafe extern "C" fn(Component, *mut RawEventInfo) -> RawStatus;
+type CompletedIntegratorStepFn =
+    unsafe extern "C" fn(Component, RawBoolean, *mut RawBoolean, *mut RawBoolean) -> RawStatus;
+type SetTimeFn = unsafe extern "C" fn(Component, c_double) -> RawStatus;
+type SetRealArrayFn = unsafe extern "C" fn(Component, *const c_double, usize) -> RawStatus;
+type GetRealArrayFn = unsafe extern "C" fn(Component, *mut c_double, usize) -> RawStatus;
 
 extern "C" {
     // Defined in csrc/logger_shim.c.
@@ -223,7 +296,7 @@ pub(crate) struct Capabilities {
     pub directional_derivative: bool,
 }
 
-/// Every FMI 2.0 common + co-simulation function.
+/// Every FMI 2.0 function common to both interfaces.
 #[derive(Clone, Copy)]
 struct FunctionTable {
     get_types_platform: GetTypesPlatformFn,
@@ -251,6 +324,11 @@ struct FunctionTable {
     serialize_fmu_state: Option<SerializeFn>,
     de_serialize_fmu_state: Option<DeSerializeFn>,
     get_directional_derivative: Option<DirectionalDerivativeFn>,
+}
+
+/// The co-simulation functions (FMI 2.0 section 4.2).
+#[derive(Clone, Copy)]
+pub(crate) struct CsFunctions {
     set_real_input_derivatives: InputDerivativesFn,
     get_real_output_derivatives: OutputDerivativesFn,
     do_step: DoStepFn,
@@ -262,9 +340,35 @@ struct FunctionTable {
     get_string_status: GetStringStatusFn,
 }
 
+/// The model-exchange functions (FMI 2.0 section 3.2).
+#[derive(Clone, Copy)]
+pub(crate) struct MeFunctions {
+    enter_event_mode: ComponentFn,
+    new_discrete_states: NewDiscreteStatesFn,
+    enter_continuous_time_mode: ComponentFn,
+    completed_integrator_step: CompletedIntegratorStepFn,
+    set_time: SetTimeFn,
+    set_continuous_states: SetRealArrayFn,
+    get_derivatives: GetRealArrayFn,
+    get_event_indicators: GetRealArrayFn,
+    get_continuous_states: GetRealArrayFn,
+    get_nominals_of_continuous_states: GetRealArrayFn,
+}
+
+/// The interface-specific functions an instance calls.
+#[derive(Clone, Copy)]
+enum InterfaceFunctions {
+    Cs(CsFunctions),
+    Me(MeFunctions),
+}
+
 /// A loaded FMU shared library and its resolved functions.
 pub(crate) struct Library {
     fns: FunctionTable,
+    /// The co-simulation functions, when asked for and all exported.
+    cs: Option<CsFunctions>,
+    /// The model-exchange functions, when asked for and all exported.
+    me: Option<MeFunctions>,
     path: PathBuf,
     live_instances: AtomicUsize,
     types_platform: String,
@@ -303,9 +407,27 @@ fn c_str_or_empty(p: FmiString) -> String {
     }
 }
 
+/// Which interfaces' functions [`Library::load`] resolves, and what to do
+/// when some are missing.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Wanted {
+    /// Resolve the co-simulation functions.
+    pub cs: bool,
+    /// Resolve the model-exchange functions.
+    pub me: bool,
+    /// A missing model-exchange function is an error (else that interface
+    /// is just unavailable, reported when an ME instance is asked for).
+    pub me_required: bool,
+}
+
 impl Library {
-    /// Loads the shared library and resolves every FMI 2.0 CS function.
-    pub(crate) fn load(path: &Path, caps: Capabilities) -> Result<Library, Fmi2Error> {
+    /// Loads the shared library and resolves every FMI 2.0 function common
+    /// to both interfaces, plus those of the interfaces in `wanted`.
+    pub(crate) fn load(
+        path: &Path,
+        caps: Capabilities,
+        wanted: Wanted,
+    ) -> Result<Library, Fmi2Error> {
         use libloading::os::unix::{Library as UnixLibrary, RTLD_LOCAL, RTLD_NOW};
         // SAFETY: loading runs the library's initialisers: that is foreign
         // code, which is exactly what importing an FMU means. RTLD_NOW makes
@@ -369,15 +491,50 @@ impl Library {
                 "fmi2GetDirectionalDerivative",
                 caps.directional_derivative
             ),
-            set_real_input_derivatives: required!("fmi2SetRealInputDerivatives"),
-            get_real_output_derivatives: required!("fmi2GetRealOutputDerivatives"),
-            do_step: required!("fmi2DoStep"),
-            cancel_step: required!("fmi2CancelStep"),
-            get_status: required!("fmi2GetStatus"),
-            get_real_status: required!("fmi2GetRealStatus"),
-            get_integer_status: required!("fmi2GetIntegerStatus"),
-            get_boolean_status: required!("fmi2GetBooleanStatus"),
-            get_string_status: required!("fmi2GetStringStatus"),
+        };
+        let cs = if wanted.cs {
+            Some(CsFunctions {
+                set_real_input_derivatives: required!("fmi2SetRealInputDerivatives"),
+                get_real_output_derivatives: required!("fmi2GetRealOutputDerivatives"),
+                do_step: required!("fmi2DoStep"),
+                cancel_step: required!("fmi2CancelStep"),
+                get_status: required!("fmi2GetStatus"),
+                get_real_status: required!("fmi2GetRealStatus"),
+                get_integer_status: required!("fmi2GetIntegerStatus"),
+                get_boolean_status: required!("fmi2GetBooleanStatus"),
+                get_string_status: required!("fmi2GetStringStatus"),
+            })
+        } else {
+            None
+        };
+        let me = if wanted.me {
+            // Resolved as a group: all or nothing.
+            let resolve = || -> Result<MeFunctions, Fmi2Error> {
+                Ok(MeFunctions {
+                    enter_event_mode: required!("fmi2EnterEventMode"),
+                    new_discrete_states: required!("fmi2NewDiscreteStates"),
+                    enter_continuous_time_mode: required!("fmi2EnterContinuousTimeMode"),
+                    completed_integrator_step: required!("fmi2CompletedIntegratorStep"),
+                    set_time: required!("fmi2SetTime"),
+                    set_continuous_states: required!("fmi2SetContinuousStates"),
+                    get_derivatives: required!("fmi2GetDerivatives"),
+                    get_event_indicators: required!("fmi2GetEventIndicators"),
+                    get_continuous_states: required!("fmi2GetContinuousStates"),
+                    get_nominals_of_continuous_states: required!(
+                        "fmi2GetNominalsOfContinuousStates"
+                    ),
+                })
+            };
+            match resolve() {
+                Ok(me) => Some(me),
+                Err(e) if wanted.me_required => return Err(e),
+                Err(e) => {
+                    log::warn!(target: "fmi2", "the Model Exchange interface is unusable: {e}");
+                    None
+                }
+            }
+        } else {
+            None
         };
         // SAFETY: both functions take no arguments and return static strings
         // (FMI 2.0 section 2.1.4); the library is loaded (held in `lib`).
@@ -395,6 +552,8 @@ impl Library {
         }
         Ok(Library {
             fns,
+            cs,
+            me,
             path: path.to_path_buf(),
             live_instances: AtomicUsize::new(0),
             types_platform,
@@ -411,6 +570,19 @@ impl Library {
     /// What `fmi2GetVersion` returned.
     pub(crate) fn version(&self) -> &str {
         &self.version
+    }
+
+    /// The shared library's path.
+    pub(crate) fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Whether the library exports every function of `interface`.
+    pub(crate) fn provides(&self, interface: Interface) -> bool {
+        match interface {
+            Interface::CoSimulation => self.cs.is_some(),
+            Interface::ModelExchange => self.me.is_some(),
+        }
     }
 }
 
@@ -512,6 +684,7 @@ impl Drop for FmuState {
 pub(crate) struct RawInstance {
     component: NonNull<c_void>,
     fns: FunctionTable,
+    iface: InterfaceFunctions,
     states: Arc<StateRegistry>,
     // Must outlive fmi2FreeInstance (invariant 2); dropped after Drop::drop.
     _callbacks: Box<CallbackFunctions>,
@@ -534,17 +707,24 @@ pub(crate) enum InstantiateError {
     AlreadyLive,
     /// `fmi2Instantiate` returned NULL.
     Null,
+    /// The library does not export every function of the interface.
+    Unsupported,
 }
+
+/// What an interface-specific call on an instance of the other interface
+/// returns (never reached through the instance types).
+const WRONG_INTERFACE: Fmi2Status = Fmi2Status::Error;
 
 fn fmi_bool(b: bool) -> RawBoolean {
     RawBoolean::from(b)
 }
 
 impl RawInstance {
-    /// Calls `fmi2Instantiate` for co-simulation.
+    /// Calls `fmi2Instantiate` for `interface`.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn instantiate(
         lib: &Arc<Library>,
+        interface: Interface,
         only_once: bool,
         instance_name: &CStr,
         guid: &CStr,
@@ -553,6 +733,11 @@ impl RawInstance {
         logging_on: bool,
         sink: Arc<LogSink>,
     ) -> Result<RawInstance, InstantiateError> {
+        let iface = match interface {
+            Interface::CoSimulation => lib.cs.map(InterfaceFunctions::Cs),
+            Interface::ModelExchange => lib.me.map(InterfaceFunctions::Me),
+        }
+        .ok_or(InstantiateError::Unsupported)?;
         let reservation =
             LiveReservation::acquire(lib, only_once).ok_or(InstantiateError::AlreadyLive)?;
         let environment = Box::new(LoggerEnvironment {
@@ -576,7 +761,7 @@ impl RawInstance {
         let component = unsafe {
             (fns.instantiate)(
                 instance_name.as_ptr(),
-                FMI2_CO_SIMULATION,
+                interface.raw(),
                 guid.as_ptr(),
                 resource_location.as_ptr(),
                 &*callbacks,
@@ -588,6 +773,7 @@ impl RawInstance {
         Ok(RawInstance {
             component,
             fns,
+            iface,
             states: Arc::new(StateRegistry {
                 inner: Mutex::new(RegistryInner {
                     instance_alive: true,
@@ -605,6 +791,25 @@ impl RawInstance {
 
     fn c(&self) -> Component {
         self.component.as_ptr()
+    }
+
+    /// The co-simulation functions; `None` for a model-exchange instance
+    /// (the instance types never make such a call, see `crate::instance`).
+    #[inline(always)]
+    fn cs(&self) -> Option<&CsFunctions> {
+        match &self.iface {
+            InterfaceFunctions::Cs(f) => Some(f),
+            InterfaceFunctions::Me(_) => None,
+        }
+    }
+
+    /// The model-exchange functions; `None` for a co-simulation instance.
+    #[inline(always)]
+    fn me(&self) -> Option<&MeFunctions> {
+        match &self.iface {
+            InterfaceFunctions::Me(f) => Some(f),
+            InterfaceFunctions::Cs(_) => None,
+        }
     }
 
     /// The instance's log sink.
@@ -695,14 +900,20 @@ impl RawInstance {
     }
 
     pub(crate) fn cancel_step(&mut self) -> Fmi2Status {
-        self.call_component(self.fns.cancel_step)
+        match self.cs() {
+            Some(cs) => self.call_component(cs.cancel_step),
+            None => WRONG_INTERFACE,
+        }
     }
 
     #[inline]
     pub(crate) fn do_step(&mut self, t: f64, h: f64, no_set_prior: bool) -> Fmi2Status {
         self.collect_dropped_states();
+        let Some(cs) = self.cs() else {
+            return WRONG_INTERFACE;
+        };
         // SAFETY: scalar arguments only; valid component (invariant 3).
-        let raw = unsafe { (self.fns.do_step)(self.c(), t, h, fmi_bool(no_set_prior)) };
+        let raw = unsafe { (cs.do_step)(self.c(), t, h, fmi_bool(no_set_prior)) };
         Fmi2Status::from_raw(raw)
     }
 
@@ -916,9 +1127,12 @@ impl RawInstance {
         values: &[f64],
     ) -> Fmi2Status {
         assert!(vrs.len() == orders.len() && vrs.len() == values.len());
+        let Some(cs) = self.cs() else {
+            return WRONG_INTERFACE;
+        };
         // SAFETY: the three arrays have the announced length (checked).
         let raw = unsafe {
-            (self.fns.set_real_input_derivatives)(
+            (cs.set_real_input_derivatives)(
                 self.c(),
                 vrs.as_ptr(),
                 vrs.len(),
@@ -937,9 +1151,12 @@ impl RawInstance {
         values: &mut [f64],
     ) -> Fmi2Status {
         assert!(vrs.len() == orders.len() && vrs.len() == values.len());
+        let Some(cs) = self.cs() else {
+            return WRONG_INTERFACE;
+        };
         // SAFETY: the three arrays have the announced length (checked).
         let raw = unsafe {
-            (self.fns.get_real_output_derivatives)(
+            (cs.get_real_output_derivatives)(
                 self.c(),
                 vrs.as_ptr(),
                 vrs.len(),
@@ -953,40 +1170,55 @@ impl RawInstance {
     /// `fmi2GetStatus`.
     pub(crate) fn get_status(&mut self, kind: StatusKind) -> (Fmi2Status, Fmi2Status) {
         let mut value: RawStatus = 0;
+        let Some(cs) = self.cs() else {
+            return (WRONG_INTERFACE, Fmi2Status::Error);
+        };
         // SAFETY: valid out-pointer; kind is a valid fmi2StatusKind.
-        let raw = unsafe { (self.fns.get_status)(self.c(), kind as c_int, &mut value) };
+        let raw = unsafe { (cs.get_status)(self.c(), kind as c_int, &mut value) };
         (Fmi2Status::from_raw(raw), Fmi2Status::from_raw(value))
     }
 
     /// `fmi2GetRealStatus`.
     pub(crate) fn get_real_status(&mut self, kind: StatusKind) -> (Fmi2Status, f64) {
         let mut value = 0.0;
+        let Some(cs) = self.cs() else {
+            return (WRONG_INTERFACE, f64::NAN);
+        };
         // SAFETY: valid out-pointer; kind is a valid fmi2StatusKind.
-        let raw = unsafe { (self.fns.get_real_status)(self.c(), kind as c_int, &mut value) };
+        let raw = unsafe { (cs.get_real_status)(self.c(), kind as c_int, &mut value) };
         (Fmi2Status::from_raw(raw), value)
     }
 
     /// `fmi2GetIntegerStatus`.
     pub(crate) fn get_integer_status(&mut self, kind: StatusKind) -> (Fmi2Status, i32) {
         let mut value = 0;
+        let Some(cs) = self.cs() else {
+            return (WRONG_INTERFACE, 0);
+        };
         // SAFETY: valid out-pointer; kind is a valid fmi2StatusKind.
-        let raw = unsafe { (self.fns.get_integer_status)(self.c(), kind as c_int, &mut value) };
+        let raw = unsafe { (cs.get_integer_status)(self.c(), kind as c_int, &mut value) };
         (Fmi2Status::from_raw(raw), value)
     }
 
     /// `fmi2GetBooleanStatus`.
     pub(crate) fn get_boolean_status(&mut self, kind: StatusKind) -> (Fmi2Status, bool) {
         let mut value: RawBoolean = 0;
+        let Some(cs) = self.cs() else {
+            return (WRONG_INTERFACE, false);
+        };
         // SAFETY: valid out-pointer; kind is a valid fmi2StatusKind.
-        let raw = unsafe { (self.fns.get_boolean_status)(self.c(), kind as c_int, &mut value) };
+        let raw = unsafe { (cs.get_boolean_status)(self.c(), kind as c_int, &mut value) };
         (Fmi2Status::from_raw(raw), value != 0)
     }
 
     /// `fmi2GetStringStatus` (copied).
     pub(crate) fn get_string_status(&mut self, kind: StatusKind) -> (Fmi2Status, String) {
         let mut value: FmiString = ptr::null();
+        let Some(cs) = self.cs() else {
+            return (WRONG_INTERFACE, String::new());
+        };
         // SAFETY: valid out-pointer; kind is a valid fmi2StatusKind.
-        let raw = unsafe { (self.fns.get_string_status)(self.c(), kind as c_int, &mut value) };
+        let raw = unsafe { (cs.get_string_status)(self.c(), kind as c_int, &mut value) };
         let text = if value.is_null() {
             String::new()
         } else {
@@ -999,13 +1231,151 @@ impl RawInstance {
         (Fmi2Status::from_raw(raw), text)
     }
 
+    // -- model exchange --------------------------------------------------
+
+    /// `fmi2EnterEventMode`.
+    pub(crate) fn enter_event_mode(&mut self) -> Fmi2Status {
+        match self.me() {
+            Some(me) => self.call_component(me.enter_event_mode),
+            None => WRONG_INTERFACE,
+        }
+    }
+
+    /// `fmi2EnterContinuousTimeMode`.
+    pub(crate) fn enter_continuous_time_mode(&mut self) -> Fmi2Status {
+        match self.me() {
+            Some(me) => self.call_component(me.enter_continuous_time_mode),
+            None => WRONG_INTERFACE,
+        }
+    }
+
+    /// `fmi2NewDiscreteStates`.
+    pub(crate) fn new_discrete_states(&mut self) -> (Fmi2Status, EventInfo) {
+        let Some(me) = self.me() else {
+            return (WRONG_INTERFACE, EventInfo::default());
+        };
+        let mut info = RawEventInfo::default();
+        // SAFETY: `info` is a valid, writable fmi2EventInfo (repr(C),
+        // declared from the standard); valid component (invariant 3).
+        let raw = unsafe { (me.new_discrete_states)(self.c(), &mut info) };
+        let info = EventInfo {
+            new_discrete_states_needed: info.new_discrete_states_needed != 0,
+            terminate_simulation: info.terminate_simulation != 0,
+            nominals_of_continuous_states_changed: info.nominals_of_continuous_states_changed != 0,
+            values_of_continuous_states_changed: info.values_of_continuous_states_changed != 0,
+            next_event_time: (info.next_event_time_defined != 0).then_some(info.next_event_time),
+        };
+        (Fmi2Status::from_raw(raw), info)
+    }
+
+    /// `fmi2CompletedIntegratorStep`: (status, enterEventMode, terminateSimulation).
+    pub(crate) fn completed_integrator_step(
+        &mut self,
+        no_set_prior: bool,
+    ) -> (Fmi2Status, bool, bool) {
+        let Some(me) = self.me() else {
+            return (WRONG_INTERFACE, false, false);
+        };
+        let mut enter_event_mode: RawBoolean = 0;
+        let mut terminate: RawBoolean = 0;
+        // SAFETY: two valid out-pointers; scalar argument; valid component.
+        let raw = unsafe {
+            (me.completed_integrator_step)(
+                self.c(),
+                fmi_bool(no_set_prior),
+                &mut enter_event_mode,
+                &mut terminate,
+            )
+        };
+        (
+            Fmi2Status::from_raw(raw),
+            enter_event_mode != 0,
+            terminate != 0,
+        )
+    }
+
+    /// `fmi2SetTime`.
+    #[inline]
+    pub(crate) fn set_time(&mut self, time: f64) -> Fmi2Status {
+        let Some(me) = self.me() else {
+            return WRONG_INTERFACE;
+        };
+        // SAFETY: scalar argument only; valid component (invariant 3).
+        Fmi2Status::from_raw(unsafe { (me.set_time)(self.c(), time) })
+    }
+
+    /// `fmi2SetContinuousStates`.
+    #[inline]
+    pub(crate) fn set_continuous_states(&mut self, x: &[f64]) -> Fmi2Status {
+        let Some(me) = self.me() else {
+            return WRONG_INTERFACE;
+        };
+        // SAFETY: `x` holds exactly `x.len()` values, which is the length
+        // passed; the FMU only reads them.
+        Fmi2Status::from_raw(unsafe { (me.set_continuous_states)(self.c(), x.as_ptr(), x.len()) })
+    }
+
+    /// One of the `fmi2Get*(c, fmi2Real[], size_t)` functions of ME.
+    #[inline]
+    fn get_real_array(&mut self, f: GetRealArrayFn, out: &mut [f64]) -> Fmi2Status {
+        // SAFETY: `out` has room for exactly `out.len()` values, which is the
+        // length passed; `f` is one of this library's ME array getters.
+        Fmi2Status::from_raw(unsafe { f(self.c(), out.as_mut_ptr(), out.len()) })
+    }
+
+    /// `fmi2GetDerivatives`.
+    #[inline]
+    pub(crate) fn get_derivatives(&mut self, out: &mut [f64]) -> Fmi2Status {
+        match self.me() {
+            Some(me) => {
+                let f = me.get_derivatives;
+                self.get_real_array(f, out)
+            }
+            None => WRONG_INTERFACE,
+        }
+    }
+
+    /// `fmi2GetEventIndicators`.
+    #[inline]
+    pub(crate) fn get_event_indicators(&mut self, out: &mut [f64]) -> Fmi2Status {
+        match self.me() {
+            Some(me) => {
+                let f = me.get_event_indicators;
+                self.get_real_array(f, out)
+            }
+            None => WRONG_INTERFACE,
+        }
+    }
+
+    /// `fmi2GetContinuousStates`.
+    pub(crate) fn get_continuous_states(&mut self, out: &mut [f64]) -> Fmi2Status {
+        match self.me() {
+            Some(me) => {
+                let f = me.get_continuous_states;
+                self.get_real_array(f, out)
+            }
+            None => WRONG_INTERFACE,
+        }
+    }
+
+    /// `fmi2GetNominalsOfContinuousStates`.
+    pub(crate) fn get_nominals_of_continuous_states(&mut self, out: &mut [f64]) -> Fmi2Status {
+        match self.me() {
+            Some(me) => {
+                let f = me.get_nominals_of_continuous_states;
+                self.get_real_array(f, out)
+            }
+            None => WRONG_INTERFACE,
+        }
+    }
+
     /// A handle calling `fmi2DoStep` and `fmi2GetReal` through the raw
     /// pointers with no checks at all (benchmark baseline).
     #[cfg(feature = "bench-internals")]
     pub(crate) fn raw_direct(&mut self, vr: u32) -> RawDirect<'_> {
         RawDirect {
             component: self.c(),
-            do_step: self.fns.do_step,
+            do_step: self.cs().expect("a co-simulation instance").do_step,
             get_real: self.fns.get_real,
             vr,
             _instance: std::marker::PhantomData,

@@ -8,10 +8,12 @@ use std::sync::Arc;
 
 use crate::archive::{self, OpenOptions};
 use crate::error::{Fmi2Error, Phase};
-use crate::ffi::{self, Capabilities, InstantiateError, RawInstance};
-use crate::instance::{settable_phases, CoSimulationInstance};
+use crate::ffi::{self, Capabilities, InstantiateError, Interface, RawInstance, Wanted};
+use crate::instance::{
+    settable_phases, CoSimulationInstance, Instance, InterfaceKind, ModelExchangeInstance,
+};
 use crate::logging::{CallLogger, LogSink, MessageHandler};
-use crate::model_description::{CoSimulation, ModelDescription, ScalarVariable, VariableType};
+use crate::model_description::{ModelDescription, ScalarVariable, VariableType};
 
 /// The platform folder this build loads binaries from.
 pub const PLATFORM: &str = "linux64";
@@ -103,17 +105,56 @@ pub(crate) struct FmuShared {
     pub platforms: Vec<String>,
     pub guid: CString,
     pub resource_uri: CString,
-    pub library: Arc<ffi::Library>,
+    /// The library of the CoSimulation element, if declared.
+    pub cs_library: Option<Arc<ffi::Library>>,
+    /// The library of the ModelExchange element, if declared (the same
+    /// `Arc` as `cs_library` when both name the same model identifier).
+    pub me_library: Option<Arc<ffi::Library>>,
     // Declared last so it is removed after the library is unloaded.
     pub dir: tempfile::TempDir,
 }
 
+/// The capability flags of one interface element (`CoSimulation` or
+/// `ModelExchange`), which may differ between the two.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct InterfaceFlags {
+    pub can_get_and_set_fmu_state: bool,
+    pub can_serialize_fmu_state: bool,
+    pub provides_directional_derivative: bool,
+    pub can_be_instantiated_only_once_per_process: bool,
+}
+
 impl FmuShared {
-    pub fn co_simulation(&self) -> &CoSimulation {
-        self.md
-            .co_simulation
-            .as_ref()
-            .expect("checked in Fmu::open")
+    /// The flags of `interface`'s element (all false when not declared).
+    pub fn flags(&self, interface: Interface) -> InterfaceFlags {
+        match interface {
+            Interface::CoSimulation => self.md.co_simulation.as_ref().map(|c| InterfaceFlags {
+                can_get_and_set_fmu_state: c.can_get_and_set_fmu_state,
+                can_serialize_fmu_state: c.can_serialize_fmu_state,
+                provides_directional_derivative: c.provides_directional_derivative,
+                can_be_instantiated_only_once_per_process: c
+                    .can_be_instantiated_only_once_per_process,
+            }),
+            Interface::ModelExchange => self.md.model_exchange.as_ref().map(|m| InterfaceFlags {
+                can_get_and_set_fmu_state: m.can_get_and_set_fmu_state,
+                can_serialize_fmu_state: m.can_serialize_fmu_state,
+                provides_directional_derivative: m.provides_directional_derivative,
+                can_be_instantiated_only_once_per_process: m
+                    .can_be_instantiated_only_once_per_process,
+            }),
+        }
+        .unwrap_or_default()
+    }
+
+    /// The model identifier of `interface`'s element.
+    pub fn model_identifier(&self, interface: Interface) -> &str {
+        match interface {
+            Interface::CoSimulation => self.md.co_simulation.as_ref().map(|c| &c.model_identifier),
+            Interface::ModelExchange => {
+                self.md.model_exchange.as_ref().map(|m| &m.model_identifier)
+            }
+        }
+        .map_or("", String::as_str)
     }
 
     /// Looks a name up, suggesting near names when it does not exist.
@@ -209,38 +250,11 @@ impl Fmu {
             source,
         })?;
         let md = ModelDescription::parse(&xml)?;
-        let cs = md.co_simulation.clone().ok_or(Fmi2Error::NotCoSimulation {
-            model_exchange_only: md.model_exchange.is_some(),
-        })?;
-
-        let platforms = list_platforms(&dir.path().join("binaries"));
-        let library_path: PathBuf = dir
-            .path()
-            .join("binaries")
-            .join(PLATFORM)
-            .join(format!("{}.so", cs.model_identifier));
-        if !library_path.is_file() {
-            return Err(Fmi2Error::NoBinaryForPlatform {
-                platform: PLATFORM.to_string(),
-                model_identifier: cs.model_identifier.clone(),
-                present: platforms,
-            });
+        if md.co_simulation.is_none() && md.model_exchange.is_none() {
+            return Err(Fmi2Error::NoInterface);
         }
-        let library = ffi::Library::load(
-            &library_path,
-            Capabilities {
-                get_set_state: cs.can_get_and_set_fmu_state,
-                serialize_state: cs.can_serialize_fmu_state,
-                directional_derivative: cs.provides_directional_derivative,
-            },
-        )?;
-        log::debug!(
-            target: "fmi2",
-            "loaded {} (types platform {}, FMI version {})",
-            library_path.display(),
-            library.types_platform(),
-            library.version()
-        );
+        let platforms = list_platforms(&dir.path().join("binaries"));
+        let (cs_library, me_library) = load_libraries(&md, dir.path(), &platforms)?;
 
         let names = md
             .model_variables
@@ -263,7 +277,8 @@ impl Fmu {
                 platforms,
                 guid,
                 resource_uri,
-                library: Arc::new(library),
+                cs_library,
+                me_library,
                 dir,
             }),
         })
@@ -289,6 +304,24 @@ impl Fmu {
     pub fn variable(&self, name: &str) -> Result<&ScalarVariable, Fmi2Error> {
         let i = self.shared.variable_index(name)?;
         Ok(&self.shared.md.model_variables[i])
+    }
+
+    /// The interfaces the FMU declares and whose functions its library
+    /// exports, co-simulation first.
+    pub fn interfaces(&self) -> Vec<Interface> {
+        let mut out = Vec::with_capacity(2);
+        if self.shared.cs_library.is_some() {
+            out.push(Interface::CoSimulation);
+        }
+        if self
+            .shared
+            .me_library
+            .as_ref()
+            .is_some_and(|l| l.provides(Interface::ModelExchange))
+        {
+            out.push(Interface::ModelExchange);
+        }
+        out
     }
 
     /// Creates a co-simulation instance (`fmi2Instantiate`).
@@ -318,6 +351,25 @@ impl Fmu {
         instance_name: &str,
         options: InstanceOptions,
     ) -> Result<CoSimulationInstance, Fmi2Error> {
+        self.instantiate_interface(instance_name, options)
+    }
+
+    /// Creates a model-exchange instance (`fmi2Instantiate` with
+    /// `fmi2ModelExchange`): the caller integrates the model (see
+    /// [`ModelExchangeInstance`]).
+    pub fn instantiate_model_exchange(
+        &self,
+        instance_name: &str,
+        options: InstanceOptions,
+    ) -> Result<ModelExchangeInstance, Fmi2Error> {
+        self.instantiate_interface(instance_name, options)
+    }
+
+    fn instantiate_interface<K: InterfaceKind>(
+        &self,
+        instance_name: &str,
+        options: InstanceOptions,
+    ) -> Result<Instance<K>, Fmi2Error> {
         let InstanceOptions {
             visible,
             logging_on,
@@ -325,14 +377,25 @@ impl Fmu {
             message_handler,
         } = options;
         let shared = &self.shared;
-        let cs = shared.co_simulation();
+        let interface = K::INTERFACE;
+        let library = match interface {
+            Interface::CoSimulation => shared.cs_library.as_ref(),
+            Interface::ModelExchange => shared.me_library.as_ref(),
+        }
+        .ok_or(Fmi2Error::InterfaceNotDeclared {
+            interface,
+            declared: self.interfaces(),
+        })?;
         let name = CString::new(instance_name).map_err(|_| Fmi2Error::NulInString {
             what: format!("instance name {instance_name:?}"),
         })?;
         let sink = Arc::new(LogSink::with_handler(logging_on, message_handler));
         let raw = RawInstance::instantiate(
-            &shared.library,
-            cs.can_be_instantiated_only_once_per_process,
+            library,
+            interface,
+            shared
+                .flags(interface)
+                .can_be_instantiated_only_once_per_process,
             &name,
             &shared.guid,
             &shared.resource_uri,
@@ -343,8 +406,9 @@ impl Fmu {
         if let Some(log) = call_logger.as_mut() {
             let fmi_bool = |b: bool| if b { "fmi2True" } else { "fmi2False" };
             log(&format!(
-                "fmi2Instantiate(instanceName={instance_name:?}, fmuType=fmi2CoSimulation, \
+                "fmi2Instantiate(instanceName={instance_name:?}, fmuType={}, \
                  fmuGUID={:?}, fmuResourceLocation={:?}, visible={}, loggingOn={}) -> {}",
+                interface.fmi_type_name(),
                 shared.md.guid,
                 shared.resource_uri.to_string_lossy(),
                 fmi_bool(visible),
@@ -353,26 +417,137 @@ impl Fmu {
                     Ok(_) => "instance",
                     Err(InstantiateError::Null) => "NULL",
                     Err(InstantiateError::AlreadyLive) => "not called (an instance is alive)",
+                    Err(InstantiateError::Unsupported) => {
+                        "not called (the library lacks functions of this interface)"
+                    }
                 }
             ));
         }
         let raw = raw.map_err(|e| match e {
             InstantiateError::AlreadyLive => Fmi2Error::AlreadyInstantiated {
-                model_identifier: cs.model_identifier.clone(),
+                model_identifier: shared.model_identifier(interface).to_string(),
             },
             InstantiateError::Null => Fmi2Error::InstantiationFailed {
                 instance_name: instance_name.to_string(),
                 messages: sink.drain_recent(),
             },
+            InstantiateError::Unsupported => Fmi2Error::InterfaceUnavailable {
+                interface,
+                library: library.path().to_path_buf(),
+            },
         })?;
-        log::debug!(target: "fmi2", "instantiated '{instance_name}' from {}", raw.library_path().display());
-        Ok(CoSimulationInstance::new(
+        log::debug!(target: "fmi2", "instantiated '{instance_name}' ({interface}) from {}", raw.library_path().display());
+        Ok(Instance::new(
             raw,
             shared.clone(),
             instance_name.to_string(),
             Phase::Instantiated,
             call_logger,
         ))
+    }
+}
+
+/// Loads the library of each declared interface (once when both name the
+/// same model identifier).
+#[allow(clippy::type_complexity)]
+fn load_libraries(
+    md: &ModelDescription,
+    dir: &Path,
+    platforms: &[String],
+) -> Result<(Option<Arc<ffi::Library>>, Option<Arc<ffi::Library>>), Fmi2Error> {
+    let cs = md.co_simulation.as_ref();
+    let me = md.model_exchange.as_ref();
+    let path_of = |identifier: &str| -> Result<PathBuf, Fmi2Error> {
+        let p = dir
+            .join("binaries")
+            .join(PLATFORM)
+            .join(format!("{identifier}.so"));
+        if p.is_file() {
+            Ok(p)
+        } else {
+            Err(Fmi2Error::NoBinaryForPlatform {
+                platform: PLATFORM.to_string(),
+                model_identifier: identifier.to_string(),
+                present: platforms.to_vec(),
+            })
+        }
+    };
+    let load = |path: &Path, caps: Capabilities, wanted: Wanted| {
+        let library = ffi::Library::load(path, caps, wanted)?;
+        log::debug!(
+            target: "fmi2",
+            "loaded {} (types platform {}, FMI version {})",
+            path.display(),
+            library.types_platform(),
+            library.version()
+        );
+        Ok::<_, Fmi2Error>(Arc::new(library))
+    };
+    let cs_caps = cs.map(|c| Capabilities {
+        get_set_state: c.can_get_and_set_fmu_state,
+        serialize_state: c.can_serialize_fmu_state,
+        directional_derivative: c.provides_directional_derivative,
+    });
+    let me_caps = me.map(|m| Capabilities {
+        get_set_state: m.can_get_and_set_fmu_state,
+        serialize_state: m.can_serialize_fmu_state,
+        directional_derivative: m.provides_directional_derivative,
+    });
+    // An ME element next to a CS one is optional to us: a library that
+    // lacks its functions still opens for co-simulation.
+    let me_required = cs.is_none();
+    match (cs, me) {
+        (Some(c), Some(m)) if c.model_identifier == m.model_identifier => {
+            let (a, b) = (cs_caps.unwrap_or_default(), me_caps.unwrap_or_default());
+            let caps = Capabilities {
+                get_set_state: a.get_set_state || b.get_set_state,
+                serialize_state: a.serialize_state || b.serialize_state,
+                directional_derivative: a.directional_derivative || b.directional_derivative,
+            };
+            let lib = load(
+                &path_of(&c.model_identifier)?,
+                caps,
+                Wanted {
+                    cs: true,
+                    me: true,
+                    me_required,
+                },
+            )?;
+            Ok((Some(lib.clone()), Some(lib)))
+        }
+        _ => {
+            let cs_lib = match cs {
+                Some(c) => Some(load(
+                    &path_of(&c.model_identifier)?,
+                    cs_caps.unwrap_or_default(),
+                    Wanted {
+                        cs: true,
+                        ..Wanted::default()
+                    },
+                )?),
+                None => None,
+            };
+            let me_lib = match me {
+                Some(m) => match path_of(&m.model_identifier) {
+                    Ok(path) => Some(load(
+                        &path,
+                        me_caps.unwrap_or_default(),
+                        Wanted {
+                            cs: false,
+                            me: true,
+                            me_required,
+                        },
+                    )?),
+                    Err(e) if me_required => return Err(e),
+                    Err(e) => {
+                        log::warn!(target: "fmi2", "the Model Exchange interface is unusable: {e}");
+                        None
+                    }
+                },
+                None => None,
+            };
+            Ok((cs_lib, me_lib))
+        }
     }
 }
 

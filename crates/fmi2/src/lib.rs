@@ -116,11 +116,14 @@ pub use error::{Fmi2Error, Fmi2Status, Phase};
 #[cfg(feature = "bench-internals")]
 #[doc(hidden)]
 pub use ffi::RawDirect;
-pub use ffi::{FmuState, StatusKind};
+pub use ffi::{EventInfo, FmuState, Interface, StatusKind};
 pub use fmu::{Fmu, InstanceOptions, PLATFORM};
 pub use fmu_archive::FmuArchive;
 pub use input::{InputError, InputTable, Interpolation};
-pub use instance::{CoSimulationInstance, StepOutcome};
+pub use instance::{
+    CoSimulation as CoSimulationKind, CoSimulationInstance, CompletedStep, Instance, InterfaceKind,
+    ModelExchange as ModelExchangeKind, ModelExchangeInstance, StepOutcome,
+};
 pub use logging::{CallLogger, LogRecord, MessageHandler, COLLECT_CAPACITY, RECENT_CAPACITY};
 pub use model_description::{
     Causality, CoSimulation, DefaultExperiment, Initial, ModelDescription, ModelExchange,

@@ -77,24 +77,64 @@ fn fmi_version_3_is_rejected_naming_the_version() {
 }
 
 #[test]
-fn a_model_exchange_only_fmu_is_rejected_saying_so() {
+fn a_model_exchange_only_fmu_opens_and_instantiates_as_model_exchange() {
     let md = Md {
         co_simulation: false,
         model_exchange: true,
         ..Md::default()
     };
-    let fmu = fmu_with(&[Entry::File("modelDescription.xml", md_bytes(&md))]);
-    let err = Fmu::open(&fmu.path).unwrap_err();
+    let fmu = fixture_fmu(Variant::FirstOrder, &md);
+    let fmu = Fmu::open(&fmu.path).unwrap();
+    assert_eq!(fmu.interfaces(), vec![fmi2::Interface::ModelExchange]);
+    let mut inst = fmu
+        .instantiate_model_exchange("me", fmi2::InstanceOptions::default())
+        .unwrap();
+    assert_eq!(inst.number_of_continuous_states(), 1);
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    assert_eq!(inst.phase(), fmi2::Phase::EventMode);
+    let info = inst.new_discrete_states().unwrap();
+    assert!(!info.new_discrete_states_needed && info.next_event_time.is_none());
+    inst.enter_continuous_time_mode().unwrap();
+    inst.set_time(0.5).unwrap();
+    inst.set_continuous_states(&[2.0]).unwrap();
+    let mut dx = [0.0];
+    inst.get_derivatives(&mut dx).unwrap();
+    assert_eq!(dx[0], -2.0, "der(x) = -k*x with k = 1");
+    // No co-simulation instance of an ME-only FMU.
+    let err = fmu.instantiate("cs", false, false).unwrap_err();
     assert!(
         matches!(
-            err,
-            Fmi2Error::NotCoSimulation {
-                model_exchange_only: true
+            &err,
+            Fmi2Error::InterfaceNotDeclared {
+                interface: fmi2::Interface::CoSimulation,
+                ..
             }
         ),
         "{err:?}"
     );
-    assert!(err.to_string().contains("Model Exchange only"), "{err}");
+    assert!(
+        err.to_string().contains("no Co-Simulation interface"),
+        "{err}"
+    );
+}
+
+#[test]
+fn an_fmu_with_neither_interface_is_rejected_saying_so() {
+    let md = Md {
+        co_simulation: false,
+        model_exchange: false,
+        ..Md::default()
+    };
+    let fmu = fmu_with(&[Entry::File("modelDescription.xml", md_bytes(&md))]);
+    let err = Fmu::open(&fmu.path).unwrap_err();
+    assert!(matches!(err, Fmi2Error::NoInterface), "{err:?}");
+    assert!(
+        err.to_string()
+            .contains("neither CoSimulation nor ModelExchange"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -480,12 +480,17 @@ fn instances_states_and_fmus_can_move_between_threads() {
 }
 
 /// `scripts/crosscheck_fmpy.py` packages the fixture with the committed
-/// `tests/fixtures/first_order.xml`; it must stay the description the tests use.
+/// `tests/fixtures/first_order.xml` (both interfaces); it must stay the
+/// description the tests use.
 #[test]
 fn committed_fixture_description_matches_the_test_helper() {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/first_order.xml");
-    let expected = common::Md::default().xml();
+    let expected = common::Md {
+        model_exchange: true,
+        ..common::Md::default()
+    }
+    .xml();
     if std::env::var_os("FMI2_BLESS").is_some() {
         std::fs::write(&path, &expected).unwrap();
     }

@@ -1,14 +1,21 @@
-//! [`CoSimulationInstance`]: the safe, phase-checked face of an FMU instance.
+//! [`Instance`]: the safe, phase-checked face of an FMU instance, for
+//! either interface ([`CoSimulationInstance`], [`ModelExchangeInstance`]).
 //!
-//! The wrapper tracks the FMI 2.0 co-simulation state machine (section
-//! 4.2.4) so that calls the standard forbids are refused with a typed error
-//! before they reach the FMU (many FMUs crash instead of reporting), and so
-//! that set calls obey the "allowed set calls" rules per causality,
-//! variability and initial.
+//! The wrapper tracks the FMI 2.0 state machine (co-simulation: section
+//! 4.2.4; model exchange: section 3.2.3) so that calls the standard forbids
+//! are refused with a typed error before they reach the FMU (many FMUs
+//! crash instead of reporting), and so that set calls obey the "allowed set
+//! calls" rules per causality, variability and initial.
+//!
+//! What both interfaces share (values, FMU states, life cycle up to
+//! initialisation, logging) is implemented once on `Instance<K>`; the
+//! interface-specific calls are on `Instance<CoSimulation>` (here) and
+//! `Instance<ModelExchange>` (`model_exchange.rs`).
 //!
 //! Hot path: `do_step` and `get_real` do a phase check, a binary search per
 //! value reference, the FFI call and a status match; no allocation, no lock.
 
+mod model_exchange;
 mod rules;
 mod state;
 mod values;
@@ -16,10 +23,11 @@ mod values;
 use std::ffi::CString;
 use std::sync::Arc;
 
+pub use model_exchange::{CompletedStep, ModelExchange, ModelExchangeInstance};
 pub(crate) use rules::settable_phases;
 
 use crate::error::{Fmi2Error, Fmi2Status, Phase};
-use crate::ffi::{RawInstance, StatusKind};
+use crate::ffi::{Interface, RawInstance, StatusKind};
 use crate::fmu::FmuShared;
 use crate::logging::{CallLogger, LogRecord};
 
@@ -42,30 +50,79 @@ pub enum StepOutcome {
     },
 }
 
-/// A co-simulation instance of an FMU (`fmi2Component`).
+mod sealed {
+    /// Keeps [`super::InterfaceKind`] to this crate's two kinds, and builds
+    /// their per-instance part.
+    pub trait Sealed: Sized {
+        /// The interface's part of a freshly created (or reset) instance.
+        fn new_kind(md: &crate::ModelDescription, tracing: bool) -> Self;
+    }
+}
+
+/// The interface an [`Instance`] was created for, with what only that
+/// interface needs to track. Implemented by [`CoSimulation`] and
+/// [`ModelExchange`] only.
+pub trait InterfaceKind: sealed::Sealed + Send + Sized + 'static {
+    /// The `fmi2Type` of the instance.
+    const INTERFACE: Interface;
+    /// The Rust type name (for `Debug`).
+    const TYPE_NAME: &'static str;
+    /// Phases after initialisation in which the model runs
+    /// (`fmi2Terminate` is allowed there; dropping terminates first).
+    const RUNNING: &'static [Phase];
+}
+
+/// Marker and per-instance data of the co-simulation interface
+/// ([`CoSimulationInstance`]).
+#[derive(Debug)]
+pub struct CoSimulation {
+    /// Set when the FMU terminated itself, to the last successful time.
+    fmu_terminated: Option<f64>,
+    /// `fmu_terminated.is_some() || tracing`: one test on the step hot
+    /// path sends both cases to the cold path.
+    step_needs_care: bool,
+}
+
+impl sealed::Sealed for CoSimulation {
+    fn new_kind(_md: &crate::ModelDescription, tracing: bool) -> Self {
+        CoSimulation {
+            fmu_terminated: None,
+            step_needs_care: tracing,
+        }
+    }
+}
+
+impl InterfaceKind for CoSimulation {
+    const INTERFACE: Interface = Interface::CoSimulation;
+    const TYPE_NAME: &'static str = "CoSimulationInstance";
+    const RUNNING: &'static [Phase] = &[Phase::StepMode];
+}
+
+/// An instance of an FMU (`fmi2Component`) for interface `K`: a
+/// [`CoSimulationInstance`] or a [`ModelExchangeInstance`].
 ///
 /// `Send` but not `Sync`: move it to a worker thread, drive it from one
 /// thread at a time. It keeps the library and the unpacked directory alive,
-/// so it may outlive its [`crate::Fmu`]. Dropping it terminates it (when in
-/// step mode) and frees it.
-pub struct CoSimulationInstance {
+/// so it may outlive its [`crate::Fmu`]. Dropping it terminates it (when
+/// running) and frees it.
+pub struct Instance<K: InterfaceKind> {
     raw: RawInstance,
     shared: Arc<FmuShared>,
     instance_name: String,
     phase: Phase,
     time: f64,
-    /// Set when the FMU terminated itself, to the last successful time.
-    fmu_terminated: Option<f64>,
     /// Receives one line per FMI call, when the caller asked for it.
     calls: Option<CallLogger>,
-    /// `fmu_terminated.is_some() || calls.is_some()`: one test on the step
-    /// hot path sends both cases to the cold path.
-    step_needs_care: bool,
+    kind: K,
 }
 
-impl std::fmt::Debug for CoSimulationInstance {
+/// A co-simulation instance of an FMU: the FMU integrates itself in
+/// `fmi2DoStep` ([`Instance::step`]).
+pub type CoSimulationInstance = Instance<CoSimulation>;
+
+impl<K: InterfaceKind> std::fmt::Debug for Instance<K> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CoSimulationInstance")
+        f.debug_struct(K::TYPE_NAME)
             .field("instance_name", &self.instance_name)
             .field("model", &self.shared.md.model_name)
             .field("phase", &self.phase)
@@ -74,7 +131,7 @@ impl std::fmt::Debug for CoSimulationInstance {
     }
 }
 
-impl CoSimulationInstance {
+impl<K: InterfaceKind> Instance<K> {
     pub(crate) fn new(
         raw: RawInstance,
         shared: Arc<FmuShared>,
@@ -87,16 +144,26 @@ impl CoSimulationInstance {
             .default_experiment
             .and_then(|d| d.start_time)
             .unwrap_or(0.0);
-        CoSimulationInstance {
+        let kind = <K as sealed::Sealed>::new_kind(&shared.md, calls.is_some());
+        Instance {
             raw,
             shared,
             instance_name,
             phase,
             time,
-            fmu_terminated: None,
-            step_needs_care: calls.is_some(),
             calls,
+            kind,
         }
+    }
+
+    /// The interface this instance was created for.
+    pub fn interface(&self) -> Interface {
+        K::INTERFACE
+    }
+
+    /// The model description of the instance's FMU.
+    pub fn model_description(&self) -> &crate::ModelDescription {
+        &self.shared.md
     }
 
     /// The name given at instantiation.
@@ -109,9 +176,9 @@ impl CoSimulationInstance {
         self.phase
     }
 
-    /// Communication time tracked by the wrapper: the start time after
-    /// `setup_experiment`, then `current_time + step_size` of each
-    /// successful `do_step`.
+    /// Time tracked by the wrapper: the start time after `setup_experiment`,
+    /// then (co-simulation) `current_time + step_size` of each successful
+    /// `do_step`, or (model exchange) the last `set_time`.
     pub fn time(&self) -> f64 {
         self.time
     }
@@ -258,7 +325,9 @@ impl CoSimulationInstance {
         self.phase = Phase::InitializationMode;
         Ok(())
     }
+}
 
+impl CoSimulationInstance {
     /// `fmi2ExitInitializationMode`: afterwards `do_step` may be called.
     pub fn exit_initialization_mode(&mut self) -> Result<(), Fmi2Error> {
         self.require_phase("fmi2ExitInitializationMode", &[Phase::InitializationMode])?;
@@ -328,7 +397,7 @@ impl CoSimulationInstance {
     #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(h > 0)` on purpose: true for NaN
     fn call_do_step(&mut self, current_time: f64, step_size: f64) -> Result<Fmi2Status, Fmi2Error> {
         // `!(h > 0)` is also true for a NaN step.
-        if self.phase != Phase::StepMode || !(step_size > 0.0) || self.step_needs_care {
+        if self.phase != Phase::StepMode || !(step_size > 0.0) || self.kind.step_needs_care {
             return self.call_do_step_with_care(current_time, step_size);
         }
         Ok(self.raw.do_step(current_time, step_size, true))
@@ -344,7 +413,8 @@ impl CoSimulationInstance {
         current_time: f64,
         step_size: f64,
     ) -> Result<Fmi2Status, Fmi2Error> {
-        if self.phase != Phase::StepMode || !(step_size > 0.0) || self.fmu_terminated.is_some() {
+        if self.phase != Phase::StepMode || !(step_size > 0.0) || self.kind.fmu_terminated.is_some()
+        {
             return Err(self.refused_step(current_time, step_size));
         }
         let status = self.raw.do_step(current_time, step_size, true);
@@ -375,7 +445,7 @@ impl CoSimulationInstance {
     /// The last successful time if the FMU ended the simulation itself
     /// (see [`StepOutcome::Terminated`]); cleared by [`Self::reset`].
     pub fn terminated_by_fmu(&self) -> Option<f64> {
-        self.fmu_terminated
+        self.kind.fmu_terminated
     }
 
     #[cold]
@@ -387,7 +457,7 @@ impl CoSimulationInstance {
                 phase: self.phase,
             };
         }
-        match self.fmu_terminated {
+        match self.kind.fmu_terminated {
             Some(t) => Fmi2Error::FmuTerminated {
                 time: t,
                 messages: self.raw.sink().drain_recent(),
@@ -441,8 +511,8 @@ impl CoSimulationInstance {
             "instance '{}' terminated the simulation itself at t = {last_successful_time}",
             self.instance_name
         );
-        self.fmu_terminated = Some(last_successful_time);
-        self.step_needs_care = true;
+        self.kind.fmu_terminated = Some(last_successful_time);
+        self.kind.step_needs_care = true;
         self.time = last_successful_time;
         Ok(StepOutcome::Terminated {
             last_successful_time,
@@ -462,14 +532,26 @@ impl CoSimulationInstance {
         self.phase = Phase::Failed;
         Fmi2Error::AsynchronousStep {
             time,
-            declared_asynchronous: self.shared.co_simulation().can_run_asynchronuously,
+            declared_asynchronous: self
+                .shared
+                .md
+                .co_simulation
+                .as_ref()
+                .is_some_and(|c| c.can_run_asynchronuously),
             messages: self.raw.sink().drain_recent(),
         }
     }
+}
 
+impl<K: InterfaceKind> Instance<K> {
     /// `fmi2Terminate`.
     pub fn terminate(&mut self) -> Result<(), Fmi2Error> {
-        self.require_phase("fmi2Terminate", &[Phase::StepMode, Phase::Failed])?;
+        if !(K::RUNNING.contains(&self.phase) || self.phase == Phase::Failed) {
+            return Err(Fmi2Error::WrongPhase {
+                operation: "fmi2Terminate",
+                phase: self.phase,
+            });
+        }
         let status = self.raw.terminate();
         if self.tracing() {
             self.trace("fmi2Terminate()".into(), status);
@@ -480,7 +562,7 @@ impl CoSimulationInstance {
     }
 
     /// `fmi2Reset`: back to [`Phase::Instantiated`] (time 0 until
-    /// `setup_experiment`).
+    /// `setup_experiment`); forgets an end of simulation the FMU asked for.
     pub fn reset(&mut self) -> Result<(), Fmi2Error> {
         if self.phase == Phase::Fatal {
             return Err(Fmi2Error::WrongPhase {
@@ -495,8 +577,7 @@ impl CoSimulationInstance {
         self.check("fmi2Reset", status, self.time)?;
         self.phase = Phase::Instantiated;
         self.time = 0.0;
-        self.fmu_terminated = None;
-        self.step_needs_care = self.calls.is_some();
+        self.kind = <K as sealed::Sealed>::new_kind(&self.shared.md, self.calls.is_some());
         Ok(())
     }
 
@@ -531,7 +612,9 @@ impl CoSimulationInstance {
         }
         self.check("fmi2SetDebugLogging", status, self.time)
     }
+}
 
+impl CoSimulationInstance {
     /// `fmi2CancelStep` (only meaningful for asynchronous FMUs).
     pub fn cancel_step(&mut self) -> Result<(), Fmi2Error> {
         self.require_phase("fmi2CancelStep", &[Phase::StepMode])?;
@@ -617,9 +700,9 @@ impl CoSimulationInstance {
     }
 }
 
-impl Drop for CoSimulationInstance {
+impl<K: InterfaceKind> Drop for Instance<K> {
     fn drop(&mut self) {
-        if self.phase == Phase::StepMode {
+        if K::RUNNING.contains(&self.phase) {
             let status = self.raw.terminate();
             if self.tracing() {
                 self.trace("fmi2Terminate()".into(), status);

@@ -8,12 +8,16 @@ use crate::model_description::{Causality, Initial, ScalarVariable, Variability};
 pub(crate) const IN_INSTANTIATED: u8 = 1;
 pub(crate) const IN_INITIALIZATION: u8 = 2;
 pub(crate) const IN_STEP: u8 = 4;
+pub(crate) const IN_EVENT: u8 = 8;
+pub(crate) const IN_CONTINUOUS_TIME: u8 = 16;
 
 pub(crate) fn phase_bit(phase: Phase) -> u8 {
     match phase {
         Phase::Instantiated => IN_INSTANTIATED,
         Phase::InitializationMode => IN_INITIALIZATION,
         Phase::StepMode => IN_STEP,
+        Phase::EventMode => IN_EVENT,
+        Phase::ContinuousTimeMode => IN_CONTINUOUS_TIME,
         Phase::Terminated | Phase::Failed | Phase::Fatal => 0,
     }
 }
@@ -26,6 +30,10 @@ pub(crate) fn phase_bit(phase: Phase) -> u8 {
 /// - InitializationMode: variability != constant with initial exact, and
 ///   inputs;
 /// - StepMode: inputs and tunable parameters.
+///
+/// FMI 2.0 model exchange: the same before and during initialisation;
+/// - EventMode: inputs and tunable parameters;
+/// - ContinuousTimeMode: continuous inputs only.
 ///
 /// Our stricter choice: outputs and the independent variable are never set,
 /// even with `initial="exact"`: their values belong to the FMU.
@@ -44,7 +52,10 @@ pub(crate) fn settable_phases(v: &ScalarVariable) -> u8 {
         mask |= IN_INITIALIZATION;
     }
     if input || (v.causality == Causality::Parameter && v.variability == Variability::Tunable) {
-        mask |= IN_STEP;
+        mask |= IN_STEP | IN_EVENT;
+    }
+    if input && v.variability == Variability::Continuous {
+        mask |= IN_CONTINUOUS_TIME;
     }
     mask
 }
@@ -58,7 +69,9 @@ pub(crate) fn set_rule(v: &ScalarVariable, phase: Phase) -> &'static str {
         Causality::Output => {
             return "outputs are computed by the FMU and are never set by the importer"
         }
-        Causality::Independent => return "the independent variable is advanced by fmi2DoStep only",
+        Causality::Independent => {
+            return "the independent variable is advanced by fmi2DoStep or fmi2SetTime only"
+        }
         _ => {}
     }
     match phase {
@@ -69,6 +82,11 @@ pub(crate) fn set_rule(v: &ScalarVariable, phase: Phase) -> &'static str {
             "in initialisation mode only inputs and variables with initial=exact can be set"
         }
         Phase::StepMode => "in step mode only inputs and tunable parameters can be set",
+        Phase::EventMode => "in event mode only inputs and tunable parameters can be set",
+        Phase::ContinuousTimeMode => {
+            "in continuous-time mode only continuous inputs can be set (tunable parameters and \
+             discrete inputs in event mode)"
+        }
         Phase::Terminated | Phase::Failed | Phase::Fatal => {
             "no variable can be set after fmi2Terminate or a failed call (reset first)"
         }
@@ -110,13 +128,24 @@ mod tests {
             Variability::Tunable,
             Some(Initial::Exact),
         ));
-        assert_eq!(m, IN_INSTANTIATED | IN_INITIALIZATION | IN_STEP);
+        assert_eq!(m, IN_INSTANTIATED | IN_INITIALIZATION | IN_STEP | IN_EVENT);
     }
 
     #[test]
-    fn inputs_are_settable_in_every_active_phase() {
+    fn continuous_inputs_are_settable_in_every_active_phase() {
         let m = settable_phases(&var(Causality::Input, Variability::Continuous, None));
-        assert_eq!(m, IN_INSTANTIATED | IN_INITIALIZATION | IN_STEP);
+        assert_eq!(
+            m,
+            IN_INSTANTIATED | IN_INITIALIZATION | IN_STEP | IN_EVENT | IN_CONTINUOUS_TIME
+        );
+    }
+
+    #[test]
+    fn discrete_inputs_are_not_settable_in_continuous_time_mode() {
+        let m = settable_phases(&var(Causality::Input, Variability::Discrete, None));
+        assert_eq!(m, IN_INSTANTIATED | IN_INITIALIZATION | IN_STEP | IN_EVENT);
+        let v = var(Causality::Input, Variability::Discrete, None);
+        assert!(set_rule(&v, Phase::ContinuousTimeMode).contains("event mode"));
     }
 
     #[test]

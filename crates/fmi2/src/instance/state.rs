@@ -1,17 +1,17 @@
 //! FMU states (get, set, free, serialise) and derivatives.
 
-use super::CoSimulationInstance;
+use super::{CoSimulationInstance, Instance, InterfaceKind};
 use crate::error::{Fmi2Error, Fmi2Status, Phase};
 use crate::ffi::FmuState;
 #[cfg(feature = "bench-internals")]
 use crate::ffi::RawDirect;
 use crate::model_description::VariableType;
 
-impl CoSimulationInstance {
+impl<K: InterfaceKind> Instance<K> {
     // -- FMU state --------------------------------------------------------------
 
     fn require_state_support(&self) -> Result<(), Fmi2Error> {
-        if self.shared.co_simulation().can_get_and_set_fmu_state {
+        if self.shared.flags(K::INTERFACE).can_get_and_set_fmu_state {
             Ok(())
         } else {
             Err(Fmi2Error::CapabilityMissing {
@@ -31,6 +31,8 @@ impl CoSimulationInstance {
                 Phase::Instantiated,
                 Phase::InitializationMode,
                 Phase::StepMode,
+                Phase::EventMode,
+                Phase::ContinuousTimeMode,
                 Phase::Terminated,
                 Phase::Failed,
             ],
@@ -98,7 +100,7 @@ impl CoSimulationInstance {
     }
 
     fn require_serialize_support(&self) -> Result<(), Fmi2Error> {
-        if self.shared.co_simulation().can_serialize_fmu_state {
+        if self.shared.flags(K::INTERFACE).can_serialize_fmu_state {
             Ok(())
         } else {
             Err(Fmi2Error::CapabilityMissing {
@@ -166,7 +168,11 @@ impl CoSimulationInstance {
         dv_known: &[f64],
         dv_unknown: &mut [f64],
     ) -> Result<(), Fmi2Error> {
-        if !self.shared.co_simulation().provides_directional_derivative {
+        if !self
+            .shared
+            .flags(K::INTERFACE)
+            .provides_directional_derivative
+        {
             return Err(Fmi2Error::CapabilityMissing {
                 capability: "directional derivatives",
                 flag: "providesDirectionalDerivative",
@@ -196,7 +202,9 @@ impl CoSimulationInstance {
         }
         self.check("fmi2GetDirectionalDerivative", status, self.time)
     }
+}
 
+impl CoSimulationInstance {
     /// `fmi2SetRealInputDerivatives` (for `canInterpolateInputs` FMUs).
     pub fn set_real_input_derivatives(
         &mut self,

@@ -4,20 +4,23 @@
 use std::ffi::CString;
 
 use super::rules::{phase_bit, set_rule};
-use super::CoSimulationInstance;
+use super::{Instance, InterfaceKind};
 use crate::error::{Fmi2Error, Fmi2Status, Phase};
 use crate::ffi::RawBoolean;
 use crate::model_description::{ScalarVariable, VariableType};
 
-impl CoSimulationInstance {
+impl<K: InterfaceKind> Instance<K> {
     // -- value checks -------------------------------------------------------
 
     #[inline]
     pub(super) fn require_readable(&self, operation: &'static str) -> Result<(), Fmi2Error> {
         match self.phase {
-            Phase::InitializationMode | Phase::StepMode | Phase::Terminated | Phase::Failed => {
-                Ok(())
-            }
+            Phase::InitializationMode
+            | Phase::StepMode
+            | Phase::EventMode
+            | Phase::ContinuousTimeMode
+            | Phase::Terminated
+            | Phase::Failed => Ok(()),
             phase => Err(Fmi2Error::WrongPhase { operation, phase }),
         }
     }

@@ -151,8 +151,15 @@ impl Md {
         };
         let me = if self.model_exchange {
             format!(
-                "  <ModelExchange modelIdentifier=\"{}\"/>\n",
-                self.model_identifier
+                r#"  <ModelExchange modelIdentifier="{id}" canBeInstantiatedOnlyOncePerProcess="{once}"
+      canGetAndSetFMUstate="{gs}" canSerializeFMUstate="{ser}" canNotUseMemoryManagementFunctions="false">
+    <SourceFiles><File name="first_order.c"/></SourceFiles>
+  </ModelExchange>
+"#,
+                id = self.model_identifier,
+                once = self.once_per_process,
+                gs = self.get_set_state,
+                ser = self.serialize_state,
             )
         } else {
             String::new()
