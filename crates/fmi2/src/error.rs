@@ -531,4 +531,16 @@ pub enum Fmi2Error {
         /// The requested step size.
         step_size: f64,
     },
+
+    /// The importer-side integrator of a Model Exchange instance failed
+    /// (e.g. it could not meet its tolerances, or the step size underflowed).
+    #[error("the {method} integrator failed at t = {time}: {message}")]
+    IntegrationFailed {
+        /// The integration method, e.g. `bdf`.
+        method: &'static str,
+        /// The time the integrator had reached.
+        time: f64,
+        /// What the integrator reported.
+        message: String,
+    },
 }

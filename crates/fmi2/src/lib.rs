@@ -108,6 +108,7 @@ mod instance;
 mod logging;
 pub mod model_description;
 pub mod simulation;
+mod stepper;
 mod validate;
 mod value;
 
@@ -129,9 +130,11 @@ pub use model_description::{
     Causality, CoSimulation, DefaultExperiment, Initial, ModelDescription, ModelExchange,
     ModelStructure, Problem, ScalarVariable, Variability, VariableKind, VariableType,
 };
+pub use simulation::{declared_interfaces, default_interface};
 pub use simulation::{
     simulate, simulate_fmu, simulate_streaming, CsvRecorder, Recorder, SimulationEnd,
     SimulationError, SimulationOptions, SimulationPlan, SimulationResult, SimulationSummary,
 };
+pub use stepper::Stepper;
 pub use validate::{smoke_test, validate_fmu, SmokeCall, SmokeTest};
 pub use value::{Value, ValueError};

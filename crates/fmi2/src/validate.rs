@@ -8,9 +8,10 @@ use std::sync::{Arc, Mutex};
 
 use crate::archive::OpenOptions;
 use crate::error::Fmi2Error;
+use crate::ffi::Interface;
 use crate::fmu::{Fmu, InstanceOptions};
 use crate::fmu_archive::read_listing;
-use crate::instance::{CoSimulationInstance, StepOutcome};
+use crate::instance::{CoSimulationInstance, ModelExchangeInstance, StepOutcome};
 use crate::model_description::{ModelDescription, Problem};
 use crate::simulation::{SimulationOptions, SimulationPlan};
 
@@ -72,25 +73,35 @@ pub struct SmokeTest {
 /// instantiate, set up, initialise, `steps` communication steps (the
 /// default experiment's, see [`SimulationPlan::new`]), `fmi2Reset`, set up
 /// and initialise again, one step, terminate, free. Each call's status is
-/// in [`SmokeTest::calls`]. The FMU's code runs: this is not for FMUs you
-/// do not trust.
+/// in [`SmokeTest::calls`]. An FMU with Model Exchange only goes through
+/// that interface's calls instead (initialise, event iteration, one
+/// evaluation in continuous-time mode, an event, reset, terminate). The
+/// FMU's code runs: this is not for FMUs you do not trust.
 pub fn smoke_test(path: impl AsRef<Path>, steps: u64) -> Result<SmokeTest, Fmi2Error> {
     let fmu = Fmu::open(path)?;
     let calls = Arc::new(Mutex::new(Vec::new()));
     let log = calls.clone();
-    let failure = {
-        let instance = fmu.instantiate_with(
-            "smoke_test",
-            InstanceOptions {
-                call_logger: Some(Box::new(move |line| {
-                    log.lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .push(line.to_string())
-                })),
-                ..InstanceOptions::default()
-            },
-        );
-        match instance {
+    let options = InstanceOptions {
+        call_logger: Some(Box::new(move |line| {
+            log.lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(line.to_string())
+        })),
+        ..InstanceOptions::default()
+    };
+    // The Co-Simulation interface when there is one; else the Model
+    // Exchange calls, without integration (no solver here).
+    let failure = if fmu.interfaces().first() == Some(&Interface::ModelExchange) {
+        match fmu.instantiate_model_exchange("smoke_test", options) {
+            Ok(mut inst) => {
+                let result = life_cycle_me(&fmu, &mut inst);
+                drop(inst);
+                result.err()
+            }
+            Err(e) => Some(e.to_string()),
+        }
+    } else {
+        match fmu.instantiate_with("smoke_test", options) {
             Ok(mut inst) => {
                 let result = life_cycle(&fmu, &mut inst, steps.max(1));
                 drop(inst); // fmi2FreeInstance, traced
@@ -107,6 +118,51 @@ fn life_cycle(fmu: &Fmu, inst: &mut CoSimulationInstance, steps: u64) -> Result<
     let plan = SimulationPlan::new(fmu.model_description(), &SimulationOptions::default())
         .map_err(|e| e.to_string())?;
     cycle(inst, &plan, steps).map_err(|e| e.to_string())
+}
+
+/// The Model Exchange life cycle: initialise, event iteration,
+/// continuous-time mode, read states, derivatives, indicators and nominals,
+/// set time and states back, one completed integrator step, an event,
+/// reset, initialise again, terminate.
+fn life_cycle_me(fmu: &Fmu, inst: &mut ModelExchangeInstance) -> Result<(), String> {
+    let plan = SimulationPlan::new(
+        fmu.model_description(),
+        &SimulationOptions {
+            interface: Some(Interface::ModelExchange),
+            ..SimulationOptions::default()
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    let run = |inst: &mut ModelExchangeInstance| -> Result<(), Fmi2Error> {
+        let nx = inst.number_of_continuous_states();
+        let nz = inst.number_of_event_indicators();
+        let (mut x, mut dx, mut z, mut nominal) =
+            (vec![0.0; nx], vec![0.0; nx], vec![0.0; nz], vec![0.0; nx]);
+        inst.setup_experiment(plan.tolerance, plan.grid.start, Some(plan.grid.stop))?;
+        inst.enter_initialization_mode()?;
+        inst.exit_initialization_mode()?;
+        for _ in 0..100 {
+            if !inst.new_discrete_states()?.new_discrete_states_needed {
+                break;
+            }
+        }
+        inst.enter_continuous_time_mode()?;
+        inst.get_continuous_states(&mut x)?;
+        inst.get_nominals_of_continuous_states(&mut nominal)?;
+        inst.set_time(plan.grid.start)?;
+        inst.set_continuous_states(&x)?;
+        inst.get_derivatives(&mut dx)?;
+        inst.get_event_indicators(&mut z)?;
+        inst.completed_integrator_step(true)?;
+        inst.enter_event_mode()?;
+        inst.new_discrete_states()?;
+        inst.reset()?;
+        inst.setup_experiment(plan.tolerance, plan.grid.start, Some(plan.grid.stop))?;
+        inst.enter_initialization_mode()?;
+        inst.exit_initialization_mode()?;
+        inst.terminate()
+    };
+    run(inst).map_err(|e| e.to_string())
 }
 
 fn cycle(

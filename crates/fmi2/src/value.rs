@@ -4,7 +4,7 @@
 use std::fmt;
 
 use crate::error::Fmi2Error;
-use crate::instance::CoSimulationInstance;
+use crate::instance::{Instance, InterfaceKind};
 use crate::model_description::{
     ModelDescription, ScalarVariable, SimpleTypeKind, VariableKind, VariableType,
 };
@@ -162,7 +162,7 @@ pub struct ValueError {
     pub expected: &'static str,
 }
 
-impl CoSimulationInstance {
+impl<K: InterfaceKind> Instance<K> {
     /// Sets a variable by name to a typed value (the phase rules apply as
     /// for the typed setters).
     pub fn set_value(&mut self, name: &str, value: &Value) -> Result<(), Fmi2Error> {

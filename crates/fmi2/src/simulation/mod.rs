@@ -32,19 +32,26 @@ use std::path::Path;
 use std::time::Duration;
 
 pub use self::csv::CsvRecorder;
-pub use plan::{OutputColumn, SimulationPlan, TimeGrid};
+pub use plan::{declared_interfaces, default_interface, OutputColumn, SimulationPlan, TimeGrid};
 
 use crate::error::Fmi2Error;
+use crate::ffi::Interface;
 use crate::fmu::Fmu;
 use crate::input::{InputError, InputTable, Interpolation};
 use crate::logging::{CallLogger, MessageHandler};
 use crate::model_description::{Causality, Variability, VariableType};
+use crate::stepper::Stepper;
 use crate::value::{Value, ValueError};
 
 /// What to simulate and how (every field optional; see
 /// [`SimulationPlan::new`] for the defaults).
 #[derive(Default)]
 pub struct SimulationOptions {
+    /// The interface to drive (default: Co-Simulation when the FMU has
+    /// it, else Model Exchange; see [`crate::default_interface`]). fmi2's
+    /// own loop drives Co-Simulation only; Model Exchange runs through a
+    /// driver with an integrator ([`simulate_stepper`]).
+    pub interface: Option<Interface>,
     /// First communication point (default: `DefaultExperiment/@startTime`, else 0).
     pub start_time: Option<f64>,
     /// Last communication point (default: `@stopTime`, else start + 1).
@@ -87,6 +94,7 @@ pub struct SimulationOptions {
 impl std::fmt::Debug for SimulationOptions {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SimulationOptions")
+            .field("interface", &self.interface)
             .field("start_time", &self.start_time)
             .field("stop_time", &self.stop_time)
             .field("step_size", &self.step_size)
@@ -344,6 +352,27 @@ pub fn simulate_streaming(
 ) -> Result<SimulationSummary, SimulationError> {
     let plan = SimulationPlan::new(fmu.model_description(), &options)?;
     run::run(fmu, &plan, options, recorder)
+}
+
+/// Runs a plan on an instance the caller made (any [`Stepper`]: a
+/// co-simulation instance, or a Model Exchange driver), with the call
+/// logger, message handler and instance name already given to it (those
+/// fields of `options` are not used here; `debug_logging` still selects
+/// the categories for `fmi2SetDebugLogging`). The caller checked the log
+/// categories ([`check_log_categories`]).
+pub fn simulate_stepper<S: Stepper + ?Sized>(
+    stepper: &mut S,
+    plan: &SimulationPlan,
+    options: SimulationOptions,
+    recorder: &mut dyn Recorder,
+) -> Result<SimulationSummary, SimulationError> {
+    run::run_on(stepper, plan, options, recorder)
+}
+
+/// Refuses `--debug-logging` categories the FMU does not declare (when it
+/// declares any).
+pub fn check_log_categories(fmu: &Fmu, options: &SimulationOptions) -> Result<(), SimulationError> {
+    run::check_log_categories(fmu, options)
 }
 
 /// Runs an already made plan (from the same options): lets a caller look

@@ -6,6 +6,7 @@ use std::collections::HashMap;
 
 use super::{SimulationError, SimulationOptions};
 use crate::error::Fmi2Error;
+use crate::ffi::Interface;
 use crate::fmu::suggest;
 use crate::input::{InputTable, Interpolation};
 use crate::instance::settable_phases;
@@ -96,6 +97,8 @@ pub(crate) struct InputColumn {
 /// the FMU is instantiated ([`SimulationPlan::new`] never loads anything).
 #[derive(Debug, Clone)]
 pub struct SimulationPlan {
+    /// The interface the run drives.
+    pub interface: Interface,
     /// The communication points.
     pub grid: TimeGrid,
     /// A row is recorded every `record_every` steps (and at the stop time).
@@ -118,7 +121,23 @@ impl SimulationPlan {
         md: &ModelDescription,
         options: &SimulationOptions,
     ) -> Result<SimulationPlan, SimulationError> {
-        let grid = time_grid(md, options)?;
+        let interface = match options.interface {
+            Some(i) => {
+                let declared = match i {
+                    Interface::CoSimulation => md.co_simulation.is_some(),
+                    Interface::ModelExchange => md.model_exchange.is_some(),
+                };
+                if !declared {
+                    return Err(SimulationError::Fmi(Fmi2Error::InterfaceNotDeclared {
+                        interface: i,
+                        declared: declared_interfaces(md),
+                    }));
+                }
+                i
+            }
+            None => default_interface(md).ok_or(SimulationError::Fmi(Fmi2Error::NoInterface))?,
+        };
+        let grid = time_grid(md, options, interface)?;
         let record_every = record_every(&grid, options.output_interval)?;
         let index: HashMap<&str, &ScalarVariable> = md
             .model_variables
@@ -240,6 +259,7 @@ impl SimulationPlan {
         }
 
         Ok(SimulationPlan {
+            interface,
             grid,
             record_every,
             columns,
@@ -328,7 +348,30 @@ fn auto_interval(span: f64) -> f64 {
     h
 }
 
-fn time_grid(md: &ModelDescription, o: &SimulationOptions) -> Result<TimeGrid, SimulationError> {
+/// The interfaces a model description declares, co-simulation first.
+pub fn declared_interfaces(md: &ModelDescription) -> Vec<Interface> {
+    let mut out = Vec::with_capacity(2);
+    if md.co_simulation.is_some() {
+        out.push(Interface::CoSimulation);
+    }
+    if md.model_exchange.is_some() {
+        out.push(Interface::ModelExchange);
+    }
+    out
+}
+
+/// The interface a run uses unless told otherwise: Co-Simulation when the
+/// FMU has it (its own solver is the exporter's choice), else Model
+/// Exchange; `None` when it declares neither.
+pub fn default_interface(md: &ModelDescription) -> Option<Interface> {
+    declared_interfaces(md).first().copied()
+}
+
+fn time_grid(
+    md: &ModelDescription,
+    o: &SimulationOptions,
+    interface: Interface,
+) -> Result<TimeGrid, SimulationError> {
     let de = md.default_experiment.unwrap_or_default();
     let invalid = |m: String| Err(SimulationError::InvalidOptions(m));
     let start = o.start_time.or(de.start_time).unwrap_or(0.0);
@@ -379,10 +422,13 @@ fn time_grid(md: &ModelDescription, o: &SimulationOptions) -> Result<TimeGrid, S
     let whole = (ratio - nearest).abs() <= TIME_TOLERANCE * ratio.max(1.0);
     let n_steps = if whole { nearest } else { ratio.ceil() } as u64;
     let n_steps = n_steps.max(1);
-    let fixed_step = md
-        .co_simulation
-        .as_ref()
-        .is_some_and(|cs| !cs.can_handle_variable_communication_step_size);
+    // Only a co-simulation FMU's own solver can be fixed-step; a Model
+    // Exchange driver takes any step.
+    let fixed_step = interface == Interface::CoSimulation
+        && md
+            .co_simulation
+            .as_ref()
+            .is_some_and(|cs| !cs.can_handle_variable_communication_step_size);
     if fixed_step && !whole {
         let last = stop - (start + (n_steps - 1) as f64 * step);
         let below = start + (n_steps - 1) as f64 * step;

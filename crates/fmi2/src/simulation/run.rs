@@ -7,10 +7,12 @@ use super::plan::{Assignment, InputColumn, SimulationPlan};
 use super::{
     NonFinite, Recorder, SimulationEnd, SimulationError, SimulationOptions, SimulationSummary,
 };
+use crate::ffi::Interface;
 use crate::fmu::{suggest, Fmu, InstanceOptions};
 use crate::input::InputTable;
-use crate::instance::{CoSimulationInstance, StepOutcome};
+use crate::instance::StepOutcome;
 use crate::model_description::VariableType;
+use crate::stepper::Stepper;
 use crate::value::Value;
 
 /// Value references of the recorded columns, grouped by access type, and
@@ -68,9 +70,9 @@ impl RowReader {
     }
 
     /// Reads the columns (one call per type) and hands the row over.
-    fn record(
+    fn record<S: Stepper + ?Sized>(
         &mut self,
-        inst: &mut CoSimulationInstance,
+        inst: &mut S,
         plan: &SimulationPlan,
         time: f64,
         recorder: &mut dyn Recorder,
@@ -150,7 +152,7 @@ impl<'a> InputWriter<'a> {
         w
     }
 
-    fn apply(&mut self, inst: &mut CoSimulationInstance, t: f64) -> Result<(), SimulationError> {
+    fn apply<S: Stepper + ?Sized>(&mut self, inst: &mut S, t: f64) -> Result<(), SimulationError> {
         for &(k, c) in &self.real {
             self.real_values[k] = self.table.value_at(c.column, t, c.interpolation);
         }
@@ -166,8 +168,8 @@ impl<'a> InputWriter<'a> {
     }
 }
 
-fn set_all<'a>(
-    inst: &mut CoSimulationInstance,
+fn set_all<'a, S: Stepper + ?Sized>(
+    inst: &mut S,
     values: impl Iterator<Item = &'a Assignment>,
 ) -> Result<(), SimulationError> {
     for a in values {
@@ -176,26 +178,41 @@ fn set_all<'a>(
     Ok(())
 }
 
+/// Instantiates a co-simulation instance and runs the plan on it.
 pub(super) fn run(
     fmu: &Fmu,
     plan: &SimulationPlan,
-    options: SimulationOptions,
+    mut options: SimulationOptions,
     recorder: &mut dyn Recorder,
 ) -> Result<SimulationSummary, SimulationError> {
-    let started = Instant::now();
-    let md = fmu.model_description();
-    let SimulationOptions {
-        timeout,
-        debug_logging,
-        call_logger,
-        message_handler,
-        instance_name,
-        ..
-    } = options;
+    if plan.interface != Interface::CoSimulation {
+        return Err(SimulationError::InvalidOptions(format!(
+            "fmi2's simulation loop drives Co-Simulation instances; the {} interface needs an \
+             integrator (crate me-driver: me_driver::simulate_streaming)",
+            plan.interface
+        )));
+    }
+    check_log_categories(fmu, &options)?;
+    let mut inst = fmu.instantiate_with(
+        options.instance_name.as_deref().unwrap_or("instance"),
+        InstanceOptions {
+            visible: false,
+            logging_on: options.debug_logging.is_some(),
+            call_logger: options.call_logger.take(),
+            message_handler: options.message_handler.take(),
+        },
+    )?;
+    run_on(&mut inst, plan, options, recorder)
+}
 
-    // Debug-logging categories must be ones the FMU declares (when it
-    // declares any).
-    if let Some(categories) = &debug_logging {
+/// Debug-logging categories must be ones the FMU declares (when it
+/// declares any).
+pub(crate) fn check_log_categories(
+    fmu: &Fmu,
+    options: &SimulationOptions,
+) -> Result<(), SimulationError> {
+    let md = fmu.model_description();
+    if let Some(categories) = &options.debug_logging {
         let declared: Vec<String> = md.log_categories.iter().map(|c| c.name.clone()).collect();
         if !declared.is_empty() {
             if let Some(unknown) = categories.iter().find(|c| !declared.contains(c)) {
@@ -207,43 +224,52 @@ pub(super) fn run(
             }
         }
     }
+    Ok(())
+}
 
-    // 1. Instantiate and set up.
-    let mut inst = fmu.instantiate_with(
-        instance_name.as_deref().unwrap_or("instance"),
-        InstanceOptions {
-            visible: false,
-            logging_on: debug_logging.is_some(),
-            call_logger,
-            message_handler,
-        },
-    )?;
+/// Runs the plan on an instantiated stepper (any interface): set up,
+/// initialise, then record, apply inputs and step at each communication
+/// point.
+pub(super) fn run_on<S: Stepper + ?Sized>(
+    inst: &mut S,
+    plan: &SimulationPlan,
+    options: SimulationOptions,
+    recorder: &mut dyn Recorder,
+) -> Result<SimulationSummary, SimulationError> {
+    let started = Instant::now();
+    let SimulationOptions {
+        timeout,
+        debug_logging,
+        ..
+    } = options;
+    let inst = &mut *inst;
+
+    // 1. Set up.
     if let Some(categories) = &debug_logging {
         let categories: Vec<&str> = categories.iter().map(String::as_str).collect();
         inst.set_debug_logging(true, &categories)?;
     }
     let grid = plan.grid;
     inst.setup_experiment(plan.tolerance, grid.start, Some(grid.stop))?;
-
     // 2. Start values, constant inputs and the first input row.
     set_all(
-        &mut inst,
+        inst,
         plan.start_values.iter().filter(|a| a.before_initialization),
     )?;
     inst.enter_initialization_mode()?;
     set_all(
-        &mut inst,
+        inst,
         plan.start_values
             .iter()
             .filter(|a| !a.before_initialization),
     )?;
-    set_all(&mut inst, plan.constant_inputs.iter())?;
+    set_all(inst, plan.constant_inputs.iter())?;
     let mut inputs = plan
         .inputs
         .as_ref()
         .map(|(table, columns)| InputWriter::new(table, columns));
     if let Some(w) = inputs.as_mut() {
-        w.apply(&mut inst, grid.start)?;
+        w.apply(inst, grid.start)?;
     }
     inst.exit_initialization_mode()?;
 
@@ -259,7 +285,7 @@ pub(super) fn run(
     recorder
         .start(&plan.columns)
         .map_err(SimulationError::Recorder)?;
-    reader.record(&mut inst, plan, grid.start, recorder, &mut summary)?;
+    reader.record(inst, plan, grid.start, recorder, &mut summary)?;
     for i in 0..grid.n_steps {
         let t = grid.point(i);
         if let Some(limit) = timeout {
@@ -268,7 +294,7 @@ pub(super) fn run(
             }
         }
         if let Some(w) = inputs.as_mut() {
-            w.apply(&mut inst, t)?;
+            w.apply(inst, t)?;
         }
         let outcome = inst.step(t, grid.step_size(i))?;
         summary.steps += 1;
@@ -276,20 +302,14 @@ pub(super) fn run(
             StepOutcome::Completed => {
                 if plan.records_after(i) {
                     let next = grid.point(i + 1);
-                    reader.record(&mut inst, plan, next, recorder, &mut summary)?;
+                    reader.record(inst, plan, next, recorder, &mut summary)?;
                 }
             }
             StepOutcome::Terminated {
                 last_successful_time,
             } => {
                 if last_successful_time > summary.last_time {
-                    reader.record(
-                        &mut inst,
-                        plan,
-                        last_successful_time,
-                        recorder,
-                        &mut summary,
-                    )?;
+                    reader.record(inst, plan, last_successful_time, recorder, &mut summary)?;
                 }
                 summary.end = SimulationEnd::Terminated {
                     time: last_successful_time,
