@@ -1,0 +1,104 @@
+//! Builds the C test models of `tests/fixtures/me_models.c` (and fmi2's
+//! first-order fixture, which has both interfaces) into FMUs at test time.
+#![allow(dead_code)]
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::{Mutex, OnceLock};
+
+use zip::write::SimpleFileOptions;
+
+/// The models of `me_models.c`, by model identifier.
+pub const MODELS: [&str; 5] = ["decay", "bouncing_ball", "stair", "stiff", "terminate"];
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+fn build_dir() -> &'static Path {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    DIR.get_or_init(|| {
+        tempfile::Builder::new()
+            .prefix("me-driver-fixtures-")
+            .tempdir()
+            .unwrap()
+    })
+    .path()
+}
+
+fn compile(source: &Path, defines: &[String], out: &Path) {
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_string());
+    let output = Command::new(&cc)
+        .args(["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall"])
+        .args(defines)
+        .arg("-o")
+        .arg(out)
+        .arg(source)
+        .arg("-lm")
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run C compiler {cc}: {e}"));
+    assert!(
+        output.status.success(),
+        "compiling {} failed:\n{}",
+        source.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+fn zip_fmu(path: &Path, xml: &[u8], identifier: &str, library: &Path, source: (&str, &Path)) {
+    let file = std::fs::File::create(path).unwrap();
+    let mut zip = zip::ZipWriter::new(file);
+    let options = SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    zip.start_file("modelDescription.xml", options).unwrap();
+    zip.write_all(xml).unwrap();
+    zip.start_file(format!("binaries/linux64/{identifier}.so"), options)
+        .unwrap();
+    zip.write_all(&std::fs::read(library).unwrap()).unwrap();
+    zip.start_file(format!("sources/{}", source.0), options)
+        .unwrap();
+    zip.write_all(&std::fs::read(source.1).unwrap()).unwrap();
+    zip.finish().unwrap();
+}
+
+/// The FMU of one model of `me_models.c` (built once per test process).
+pub fn model_fmu(identifier: &str) -> PathBuf {
+    static BUILT: OnceLock<Mutex<HashMap<String, PathBuf>>> = OnceLock::new();
+    let mut built = BUILT
+        .get_or_init(|| Mutex::new(HashMap::new()))
+        .lock()
+        .unwrap();
+    if let Some(p) = built.get(identifier) {
+        return p.clone();
+    }
+    let source = fixtures().join("me_models.c");
+    let so = build_dir().join(format!("{identifier}.so"));
+    compile(
+        &source,
+        &[format!("-DMODEL_{}", identifier.to_uppercase())],
+        &so,
+    );
+    let xml = std::fs::read(fixtures().join(format!("{identifier}.xml"))).unwrap();
+    let fmu = build_dir().join(format!("{identifier}.fmu"));
+    zip_fmu(&fmu, &xml, identifier, &so, ("me_models.c", &source));
+    built.insert(identifier.to_string(), fmu.clone());
+    fmu
+}
+
+/// fmi2's first-order fixture (der(x) = -k x + u, CS with RK4 and ME).
+pub fn first_order_fmu() -> PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fmi2/tests/fixtures");
+            let source = dir.join("first_order.c");
+            let so = build_dir().join("first_order.so");
+            compile(&source, &[], &so);
+            let xml = std::fs::read(dir.join("first_order.xml")).unwrap();
+            let fmu = build_dir().join("first_order.fmu");
+            zip_fmu(&fmu, &xml, "first_order", &so, ("first_order.c", &source));
+            fmu
+        })
+        .clone()
+}
