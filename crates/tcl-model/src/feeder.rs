@@ -265,17 +265,35 @@ impl Feeder {
     /// APL, RPL and voltage now. `P_total` is summed TCL by TCL as in the
     /// FMU (`sum of g0_i v^2` over the on TCLs).
     pub fn outputs(&self) -> Outputs {
+        Outputs {
+            p_total: self.p_total(),
+            p_ref: self.p_ref(),
+            v: self.v,
+        }
+    }
+
+    /// APL now (see [`Feeder::outputs`]).
+    #[inline]
+    pub fn p_total(&self) -> f64 {
         let v2 = self.v * self.v;
-        let p_total = self
-            .g0
+        self.g0
             .iter()
             .zip(&self.on)
             .map(|(g, &on)| if on { g * v2 } else { 0.0 })
-            .sum();
-        Outputs {
-            p_total,
-            p_ref: self.p_ref(),
-            v: self.v,
+            .sum()
+    }
+
+    /// Bus voltage now, p.u.
+    pub fn outputs_v(&self) -> f64 {
+        self.v
+    }
+
+    /// Power of TCL `i` (0-based) now: `g0 v^2` when on, else 0.
+    pub fn tcl_power(&self, i: usize) -> f64 {
+        if self.on[i] {
+            self.g0[i] * (self.v * self.v)
+        } else {
+            0.0
         }
     }
 
