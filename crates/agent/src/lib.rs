@@ -97,5 +97,5 @@ pub use experiment::{
 pub use feeder::{EnvConfig, InitMode, RplProfile, Termination};
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};
-pub use spec::EnvSpec;
+pub use spec::{EnvSpec, FmuInterface};
 pub use stats::Stats;

@@ -22,6 +22,18 @@ pub struct ModelicaSource {
     pub model: String,
 }
 
+/// Which FMI interface of an FMU runs the episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FmuInterface {
+    /// Co-Simulation: the FMU's own solver steps it (the default when the
+    /// FMU has this interface).
+    Cs,
+    /// Model Exchange: tclrl's integrator (`me-driver`) steps it (the
+    /// default for an FMU with this interface only).
+    Me,
+}
+
 /// How episodes are restarted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -350,6 +362,10 @@ pub struct EnvSpec {
     /// Or a built-in model: `native-feeder`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub simulator: Option<String>,
+    /// The FMU's interface: `"cs"` or `"me"` (default: Co-Simulation when
+    /// the FMU has it, else Model Exchange). Not for built-in models.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interface: Option<FmuInterface>,
     /// Master seed of every experiment.
     #[serde(default)]
     pub seed: u64,

@@ -35,22 +35,37 @@ pub struct CheckArgs {
     /// Check against this FMU instead of the file's model.
     #[arg(long)]
     pub fmu: Option<PathBuf>,
+    /// The FMU's interface, overriding the file's `interface`.
+    #[arg(long, value_enum)]
+    pub interface: Option<crate::InterfaceArg>,
 }
 
 /// The model an environment file runs on.
 pub enum Model {
     Native,
-    Fmu { fmu: fmi2::Fmu, path: PathBuf },
+    Fmu {
+        fmu: fmi2::Fmu,
+        path: PathBuf,
+        /// `None`: the FMU's default interface.
+        interface: Option<fmi2::Interface>,
+    },
 }
 
 impl Model {
     pub fn describe(&self) -> String {
         match self {
             Model::Native => "the native feeder (simulator = \"native-feeder\")".into(),
-            Model::Fmu { fmu, path } => format!(
-                "{} ({})",
+            Model::Fmu {
+                fmu,
+                path,
+                interface,
+            } => format!(
+                "{} ({}, {})",
                 fmu.model_description().model_name,
-                path.display()
+                path.display(),
+                interface
+                    .or_else(|| fmi2::default_interface(fmu.model_description()))
+                    .map_or("no interface".to_string(), |i| i.to_string())
             ),
         }
     }
@@ -68,7 +83,9 @@ impl Model {
             Model::Native => Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
                 Ok(Box::new(NativeFeeder::new(20)))
             }),
-            Model::Fmu { fmu, .. } => crate::experiments::fmu_factory(fmu),
+            Model::Fmu { fmu, interface, .. } => {
+                crate::experiments::fmu_factory_with(fmu, interface)
+            }
         }
     }
 }
@@ -89,11 +106,29 @@ fn base_dir(env_path: &Path) -> PathBuf {
         .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
 }
 
-fn open_fmu(path: &Path) -> Result<Model> {
+fn open_fmu(path: &Path, interface: Option<agent::FmuInterface>) -> Result<Model> {
     let fmu = fmi2::Fmu::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let interface = interface.map(|i| match i {
+        agent::FmuInterface::Cs => fmi2::Interface::CoSimulation,
+        agent::FmuInterface::Me => fmi2::Interface::ModelExchange,
+    });
+    if let Some(i) = interface {
+        if !fmu.interfaces().contains(&i) {
+            bail!(
+                "{}: the FMU has no usable {i} interface (it has: {})",
+                path.display(),
+                fmu.interfaces()
+                    .iter()
+                    .map(|i| i.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
     Ok(Model::Fmu {
         fmu,
         path: path.to_path_buf(),
+        interface,
     })
 }
 
@@ -107,13 +142,14 @@ pub fn resolve_model(
     backend: Option<BackendKind>,
     quiet: bool,
 ) -> Result<Model> {
+    let interface = spec.interface;
     if let Some(p) = fmu_override {
-        return open_fmu(p);
+        return open_fmu(p, interface);
     }
     let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
     match backend {
         Some(BackendKind::Fmu) if native_feeder => {
-            return open_fmu(&crate::feeder::ensure_feeder_fmu(quiet)?)
+            return open_fmu(&crate::feeder::ensure_feeder_fmu(quiet)?, interface)
         }
         Some(BackendKind::Native) if !native_feeder => bail!(
             "{}: --backend native needs simulator = \"native-feeder\" (the only native model); \
@@ -135,11 +171,18 @@ pub fn resolve_model(
         );
     }
     if let Some(fmu) = &spec.fmu {
-        return open_fmu(&dir.join(fmu));
+        return open_fmu(&dir.join(fmu), interface);
     }
     if let Some(m) = &spec.modelica {
         let path = cached_export(&dir.join(&m.file), &m.model, quiet)?;
-        return open_fmu(&path);
+        return open_fmu(&path, interface);
+    }
+    if interface.is_some() {
+        bail!(
+            "{}: `interface` (or --interface) chooses an FMU's interface; the file's model \
+             is a built-in simulator, not an FMU",
+            env_path.display()
+        );
     }
     match spec.simulator.as_deref() {
         Some("native-feeder") => Ok(Model::Native),
@@ -233,7 +276,13 @@ pub fn run(cmd: EnvCommand) -> Result<()> {
 }
 
 fn check(args: &CheckArgs) -> Result<()> {
-    let (_, spec) = load(&args.file)?;
+    let (_, mut spec) = load(&args.file)?;
+    if let Some(i) = args.interface {
+        spec.interface = Some(match i {
+            crate::InterfaceArg::Me => agent::FmuInterface::Me,
+            crate::InterfaceArg::Cs => agent::FmuInterface::Cs,
+        });
+    }
     let model = resolve_model(&args.file, &spec, args.fmu.as_deref(), None, false)?;
     let vars = model.variables();
     let problems = agent::check::check(&spec, &vars);

@@ -30,6 +30,11 @@ pub struct ExperimentArgs {
     /// Its [train], [sweep], [baseline] and [qlearning] tables hold the settings.
     #[arg(long, conflicts_with = "config")]
     pub env: Option<PathBuf>,
+    /// With --env: the FMU's interface, overriding the file's `interface`
+    /// (default: Co-Simulation when the FMU has it, else Model Exchange,
+    /// stepped by tclrl's integrator).
+    #[arg(long, value_enum, requires = "env")]
+    pub interface: Option<crate::InterfaceArg>,
     /// TOML file with the feeder run's settings (see --print-config for every field).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -134,9 +139,21 @@ pub fn factory(kind: BackendKind, fmu: Option<fmi2::Fmu>) -> Box<SimulatorFactor
 
 /// Instances of one (shared, opened once) FMU.
 pub fn fmu_factory(fmu: fmi2::Fmu) -> Box<SimulatorFactory> {
+    fmu_factory_with(fmu, None)
+}
+
+/// Instances of one FMU through `interface` (`None`: its default one).
+pub fn fmu_factory_with(
+    fmu: fmi2::Fmu,
+    interface: Option<fmi2::Interface>,
+) -> Box<SimulatorFactory> {
     let fmu = std::sync::Arc::new(fmu);
     Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
-        Ok(Box::new(FmuSimulator::new(fmu.clone())?))
+        Ok(Box::new(FmuSimulator::with_interface(
+            fmu.clone(),
+            interface,
+            me_driver::DriverOptions::default(),
+        )?))
     })
 }
 
@@ -255,7 +272,13 @@ fn run_env_experiment<S>(
     report: impl FnOnce(&S) -> String,
 ) -> Result<()> {
     let (_, typed) = crate::env_cmd::load(env_path)?;
-    let spec: agent::EnvSpec = apply_overrides(toml::Value::try_from(typed)?, args)?;
+    let mut spec: agent::EnvSpec = apply_overrides(toml::Value::try_from(typed)?, args)?;
+    if let Some(i) = args.interface {
+        spec.interface = Some(match i {
+            crate::InterfaceArg::Me => agent::FmuInterface::Me,
+            crate::InterfaceArg::Cs => agent::FmuInterface::Cs,
+        });
+    }
     if args.print_config {
         print!("{}", toml::to_string(&spec)?);
         return Ok(());

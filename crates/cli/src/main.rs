@@ -107,6 +107,24 @@ pub(crate) fn positive(x: f64) -> bool {
 }
 
 /// Parse `NAME=VALUE`.
+/// `--interface me|cs`: which FMI interface of an FMU to drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum InterfaceArg {
+    /// Model Exchange: tclrl's integrator steps the model's equations.
+    Me,
+    /// Co-Simulation: the FMU's own solver steps it.
+    Cs,
+}
+
+impl InterfaceArg {
+    pub(crate) fn interface(self) -> fmi2::Interface {
+        match self {
+            InterfaceArg::Me => fmi2::Interface::ModelExchange,
+            InterfaceArg::Cs => fmi2::Interface::CoSimulation,
+        }
+    }
+}
+
 pub(crate) fn parse_assignment(s: &str) -> Result<(String, String), String> {
     let (name, value) = s
         .split_once('=')

@@ -1,10 +1,14 @@
-//! [`simulator::Simulator`] over any FMI 2.0 co-simulation FMU, through the
-//! `fmi2` importer: the variables are the model description's, looked up by
-//! name once and driven by value reference.
+//! [`simulator::Simulator`] over any FMI 2.0 FMU, through the `fmi2`
+//! importer: the variables are the model description's, looked up by name
+//! once and driven by value reference. Either interface: a Co-Simulation
+//! instance, or a Model Exchange instance stepped by `me-driver`'s
+//! integrator ([`FmuSimulator::with_interface`]); the environment sees no
+//! difference.
 
 use std::sync::Arc;
 
-use fmi2::{CoSimulationInstance, Fmi2Error, FmuState, VariableType};
+use fmi2::{Fmi2Error, Interface, Stepper, VariableType};
+use me_driver::{AnyInstance, AnyState, DriverOptions};
 use simulator::{
     Capabilities, Causality, SimError, Simulator, StepOutcome, VarId, VarType, Variability,
     Variable, VariableTable,
@@ -24,12 +28,14 @@ enum Family {
 /// Any FMU as a [`Simulator`].
 pub struct FmuSimulator {
     fmu: Arc<fmi2::Fmu>,
-    instance: Option<CoSimulationInstance>,
+    interface: Interface,
+    driver: DriverOptions,
+    instance: Option<AnyInstance>,
     vars: VariableTable,
     /// (family, value reference) of every variable, by [`VarId`].
     refs: Vec<(Family, u32)>,
     caps: Capabilities,
-    snapshot: Option<FmuState>,
+    snapshot: Option<AnyState>,
     time: f64,
     /// Communication points of a run of equal steps are `grid_start + n * grid_step`
     /// (as fmpy computes them), not a running sum that drifts.
@@ -100,15 +106,54 @@ pub fn variable_table(md: &fmi2::ModelDescription) -> VariableTable {
     )
 }
 
-/// What the FMU declares about resetting and instantiation.
+/// What the FMU declares about resetting and instantiation (for its
+/// default interface: Co-Simulation when it has it).
 pub fn capabilities(md: &fmi2::ModelDescription) -> Capabilities {
-    let cs = md.co_simulation.as_ref();
+    capabilities_of(
+        md,
+        fmi2::default_interface(md).unwrap_or(Interface::CoSimulation),
+    )
+}
+
+/// What the FMU declares about resetting and instantiation for `interface`
+/// (the two elements carry their own flags).
+pub fn capabilities_of(md: &fmi2::ModelDescription, interface: Interface) -> Capabilities {
+    let (state, once) = match interface {
+        Interface::CoSimulation => md.co_simulation.as_ref().map_or((false, false), |c| {
+            (
+                c.can_get_and_set_fmu_state,
+                c.can_be_instantiated_only_once_per_process,
+            )
+        }),
+        Interface::ModelExchange => md.model_exchange.as_ref().map_or((false, false), |m| {
+            (
+                m.can_get_and_set_fmu_state,
+                m.can_be_instantiated_only_once_per_process,
+            )
+        }),
+    };
     Capabilities {
-        snapshot: cs.is_some_and(|c| c.can_get_and_set_fmu_state),
+        snapshot: state,
         // fmi2Reset is mandatory in FMI 2.0.
         reset: true,
-        one_instance_per_process: cs.is_some_and(|c| c.can_be_instantiated_only_once_per_process),
+        one_instance_per_process: once,
     }
+}
+
+/// An instance of `fmu` for `interface`.
+fn instantiate(
+    fmu: &fmi2::Fmu,
+    interface: Interface,
+    driver: &DriverOptions,
+) -> Result<AnyInstance, SimError> {
+    AnyInstance::instantiate(
+        fmu,
+        Some(interface),
+        INSTANCE_NAME,
+        fmi2::InstanceOptions::default(),
+        driver.clone(),
+    )
+    .map_err(|e| fmi_err(0.0, e))
 }
 
 impl FmuSimulator {
@@ -117,11 +162,27 @@ impl FmuSimulator {
         (self.grid_start, self.grid_step, self.grid_n) = (self.time, f64::NAN, 0);
     }
 
-    /// Instantiate `fmu` (not yet initialised).
+    /// Instantiate `fmu` (not yet initialised) through its default
+    /// interface: Co-Simulation when it has it, else Model Exchange.
     pub fn new(fmu: Arc<fmi2::Fmu>) -> Result<Self, SimError> {
+        Self::with_interface(fmu, None, DriverOptions::default())
+    }
+
+    /// Instantiate `fmu` through `interface` (`None`: the default one);
+    /// `driver` says how a Model Exchange instance is integrated.
+    pub fn with_interface(
+        fmu: Arc<fmi2::Fmu>,
+        interface: Option<Interface>,
+        driver: DriverOptions,
+    ) -> Result<Self, SimError> {
         let md = fmu.model_description();
+        let interface = match interface {
+            Some(i) => i,
+            None => fmi2::default_interface(md)
+                .ok_or_else(|| fmi_err(0.0, Fmi2Error::NoInterface))?,
+        };
         let vars = variable_table(md);
-        let caps = capabilities(md);
+        let caps = capabilities_of(md, interface);
         let refs = md
             .model_variables
             .iter()
@@ -135,11 +196,11 @@ impl FmuSimulator {
                 (f, v.value_reference)
             })
             .collect();
-        let instance = fmu
-            .instantiate(INSTANCE_NAME, false, false)
-            .map_err(|e| fmi_err(0.0, e))?;
+        let instance = instantiate(&fmu, interface, &driver)?;
         Ok(FmuSimulator {
             fmu,
+            interface,
+            driver,
             instance: Some(instance),
             vars,
             refs,
@@ -154,14 +215,19 @@ impl FmuSimulator {
         })
     }
 
+    /// The interface the FMU is driven through.
+    pub fn interface(&self) -> Interface {
+        self.interface
+    }
+
     /// The underlying instance (for anything the interface does not cover).
-    pub fn instance_mut(&mut self) -> Result<&mut CoSimulationInstance, SimError> {
+    pub fn instance_mut(&mut self) -> Result<&mut AnyInstance, SimError> {
         self.instance.as_mut().ok_or_else(|| {
             SimError::Other("the FMU instance was freed by a failed re-instantiation".into())
         })
     }
 
-    fn inst(&mut self) -> Result<&mut CoSimulationInstance, SimError> {
+    fn inst(&mut self) -> Result<&mut AnyInstance, SimError> {
         self.instance_mut()
     }
 
@@ -332,11 +398,7 @@ impl Simulator for FmuSimulator {
         // see two.
         self.snapshot = None;
         self.instance = None;
-        self.instance = Some(
-            self.fmu
-                .instantiate(INSTANCE_NAME, false, false)
-                .map_err(|e| fmi_err(0.0, e))?,
-        );
+        self.instance = Some(instantiate(&self.fmu, self.interface, &self.driver)?);
         self.initialized = false;
         self.time = 0.0;
         self.restart_grid();
@@ -346,10 +408,10 @@ impl Simulator for FmuSimulator {
     fn save_snapshot(&mut self) -> Result<(), SimError> {
         let time = self.time;
         let inst = self.inst()?;
-        let state = inst.get_fmu_state().map_err(|e| fmi_err(time, e))?;
+        let state = inst.get_state().map_err(|e| fmi_err(time, e))?;
         if let Some(old) = self.snapshot.replace(state) {
             let inst = self.inst()?;
-            inst.free_fmu_state(old).map_err(|e| fmi_err(time, e))?;
+            inst.free_state(old).map_err(|e| fmi_err(time, e))?;
         }
         Ok(())
     }
@@ -361,7 +423,7 @@ impl Simulator for FmuSimulator {
             .take()
             .ok_or_else(|| SimError::Other("restore_snapshot before save_snapshot".into()))?;
         let inst = self.inst()?;
-        let r = inst.set_fmu_state(&state);
+        let r = inst.set_state(&state);
         let t = inst.time();
         self.snapshot = Some(state);
         r.map_err(|e| fmi_err(time, e))?;

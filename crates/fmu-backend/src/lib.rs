@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use fmi2::{CoSimulationInstance, Fmi2Error, Fmu};
 use tcl_model::{stochastic_u, Backend, BackendError, Outputs, SwitchEvent};
 
-pub use crate::fmu_simulator::{capabilities, variable_table, FmuSimulator};
+pub use crate::fmu_simulator::{capabilities, capabilities_of, variable_table, FmuSimulator};
 
 /// Log category under which the exporter's FMUs report discrete changes, in
 /// the form `event at t=<time>: <name> = <value>`.

@@ -49,6 +49,29 @@ pub fn info(archive: &FmuArchive) -> String {
         }
         row(&mut s, "Capabilities", &caps.join(", "));
     }
+    if let Some(me) = &md.model_exchange {
+        row(&mut s, "ME Model Identifier", &me.model_identifier);
+        let mut caps = Vec::new();
+        if me.can_get_and_set_fmu_state {
+            caps.push("get/set FMU state");
+        }
+        if me.can_serialize_fmu_state {
+            caps.push("serialize FMU state");
+        }
+        if me.completed_integrator_step_not_needed {
+            caps.push("completed integrator step not needed");
+        }
+        if me.can_be_instantiated_only_once_per_process {
+            caps.push("one instance per process");
+        }
+        if me.needs_execution_tool {
+            caps.push("needs execution tool");
+        }
+        if !me.source_files.is_empty() {
+            caps.push("source code");
+        }
+        row(&mut s, "ME Capabilities", &caps.join(", "));
+    }
     row(
         &mut s,
         "Continuous States",

@@ -1,4 +1,5 @@
-//! `tclrl fmu info | simulate | validate`: any FMI 2.0 Co-Simulation FMU.
+//! `tclrl fmu info | simulate | validate`: any FMI 2.0 FMU (Co-Simulation
+//! or Model Exchange).
 
 mod info;
 mod simulate;

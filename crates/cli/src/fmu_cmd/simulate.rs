@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use fmi2::simulation::{simulate_plan, OutputColumn, RecorderError};
+use fmi2::simulation::{OutputColumn, RecorderError};
 use fmi2::{
     CsvRecorder, Fmu, InputTable, Interpolation, Recorder, SimulationEnd, SimulationOptions,
     SimulationPlan, Value,
@@ -27,6 +27,19 @@ const BYTES_PER_VALUE: u64 = 20;
 pub struct FmuSimulateArgs {
     /// The FMU file.
     pub fmu: PathBuf,
+    /// The FMI interface to drive (default: Co-Simulation when the FMU has
+    /// it, else Model Exchange, integrated by tclrl with --solver).
+    #[arg(long, value_enum)]
+    pub interface: Option<crate::InterfaceArg>,
+    /// Model Exchange integrator: bdf (variable-order BDF, for stiff
+    /// models; fmpy's CVode is a BDF too) or tsit45 (explicit Runge-Kutta
+    /// 5(4) with error control, for non-stiff ones).
+    #[arg(long, default_value = "bdf", value_parser = ["bdf", "tsit45"])]
+    pub solver: String,
+    /// Model Exchange: absolute tolerance of every state (default: the
+    /// relative tolerance times the state's nominal value).
+    #[arg(long)]
+    pub absolute_tolerance: Option<f64>,
     /// Start time (default: the FMU's DefaultExperiment startTime, else 0).
     #[arg(
         long = "start-time",
@@ -72,8 +85,9 @@ pub struct FmuSimulateArgs {
     /// Variables to record, comma separated (default: all outputs).
     #[arg(long, visible_alias = "output-variables", value_delimiter = ',', num_args = 1..)]
     pub output: Vec<String>,
-    /// Relative tolerance passed to fmi2SetupExperiment (default:
-    /// DefaultExperiment tolerance, else none).
+    /// Relative tolerance passed to fmi2SetupExperiment, and of the Model
+    /// Exchange integrator (default: DefaultExperiment tolerance, else none;
+    /// the integrator then uses 1e-5, as fmpy).
     #[arg(long)]
     pub relative_tolerance: Option<f64>,
     /// Log every FMI call with its arguments and status, to stderr, or to
@@ -156,7 +170,16 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     let mut recorder = CliRecorder {
         csv: CsvRecorder::new(out),
     };
-    let result = simulate_plan(&fmu, &plan, options, &mut recorder);
+    let driver = me_driver::DriverOptions {
+        method: args
+            .solver
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("--solver: {e}"))?,
+        relative_tolerance: args.relative_tolerance,
+        absolute_tolerance: args.absolute_tolerance,
+        ..me_driver::DriverOptions::default()
+    };
+    let result = me_driver::simulate_plan(&fmu, &plan, options, driver, &mut recorder);
     drop(fmu);
     // The call log is kept whether or not the run succeeded: it is how a
     // failure is understood.
@@ -202,6 +225,7 @@ fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
         .map(InputTable::from_csv_path)
         .transpose()?;
     Ok(SimulationOptions {
+        interface: args.interface.map(crate::InterfaceArg::interface),
         start_time: args.start,
         stop_time: args.stop,
         step_size: args.step,
