@@ -109,6 +109,7 @@ fn q_learning_runs_on_the_model_exchange_interface_with_only_the_interface_chang
     // The FMU's RK4 and our BDF agree to ~1e-6 on x, so the greedy test
     // episodes of the two runs end near the same distance.
     let (cs, me) = (metrics[0], metrics[1]);
+    eprintln!("mean test distance |x - 0.5|: cs {cs}, me {me}");
     assert!(cs.is_finite() && me.is_finite());
     assert!((cs - me).abs() < 0.05, "test distance: cs {cs}, me {me}");
 
