@@ -18,6 +18,13 @@ Run by scripts/test.sh inside the project venv (fmpy from scripts/requirements.t
    interpolated continuous input), and a variant that ends the simulation
    itself at t = 0.95 (fmi2Discard + fmi2Terminated: both stop there and
    record a last row at the last successful time).
+6. Model Exchange: `tclrl fmu simulate --interface me` (our BDF, diffsol)
+   against fmpy's ME simulation (`fmi_type="ModelExchange"`, CVode, events
+   not recorded as extra rows) on the me-driver test models (exponential
+   decay, bouncing ball, stair of time events, stiff linear system with
+   stiffness ratio 1e6, a model that requests termination) and on the
+   first-order fixture, both at relative tolerance 1e-9: max relative
+   difference within RTOL_ME.
 
 Exits non-zero with a message naming the failed check.
 """
@@ -39,7 +46,22 @@ from fmpy.validation import validate_fmu
 
 ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = ROOT / "crates" / "fmi2" / "tests" / "fixtures"
+ME_FIXTURES = ROOT / "crates" / "me-driver" / "tests" / "fixtures"
 RTOL = 1e-9
+# Two different integrators (diffsol's BDF, SUNDIALS' CVode) at relative
+# tolerance 1e-9 each: their results agree to about that, not to the bit.
+ME_SOLVER_RTOL = 1e-9
+RTOL_ME = 1e-6
+# (model identifier, stop time, output interval, outputs compared)
+ME_MODELS = [
+    ("decay", 5.0, 0.1, ["x"]),
+    ("bouncing_ball", 2.0, 0.01, ["h", "v", "bounces"]),
+    ("stair", 10.0, 0.1, ["x", "counter"]),
+    ("stiff", 2.0, 0.01, ["x1", "x2"]),
+    # The step event comes after an integrator step of each solver's own
+    # choosing: only its count is compared (below), not when.
+    ("terminate", 1.0, 0.01, ["x"]),
+]
 CHECKS = []
 
 
@@ -103,7 +125,7 @@ def build_fixture_fmu(work, name="first_order", defines=()):
 def read_identifier(md_text):
     import re
 
-    m = re.search(r'<CoSimulation[^>]*modelIdentifier="([^"]+)"', md_text)
+    m = re.search(r'<CoSimulation\s[^>]*modelIdentifier="([^"]+)"', md_text)
     if not m:
         raise SystemExit("fixture modelDescription.xml has no CoSimulation modelIdentifier")
     return m.group(1)
@@ -152,6 +174,67 @@ def check_fixture_options(tclrl, fixture, work):
     ours = tclrl_simulate(tclrl, fixture, 5.0, 0.1, work / "ramp_out.csv",
                           ["--input-file", str(table), "--interpolate"])
     compare("fixture: --input-file --interpolate (ramp on u), tclrl == fmpy input", ref, ours, outputs)
+
+
+def build_me_fmu(work, identifier):
+    """One model of crates/me-driver/tests/fixtures/me_models.c as an ME FMU."""
+    source = ME_FIXTURES / "me_models.c"
+    so = work / f"{identifier}.so"
+    cc = os.environ.get("CC", "cc")
+    subprocess.run([cc, "-O2", "-shared", "-fPIC", f"-DMODEL_{identifier.upper()}", "-o", str(so), str(source), "-lm"],
+                   check=True)
+    fmu = work / f"{identifier}.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(ME_FIXTURES / f"{identifier}.xml", "modelDescription.xml")
+        z.write(so, f"binaries/linux64/{identifier}.so")
+        z.write(source, "sources/me_models.c")
+    return fmu
+
+
+def check_model_exchange(tclrl, fixture, work):
+    """tclrl fmu simulate --interface me == fmpy's ModelExchange + CVode."""
+    cases = [(build_me_fmu(work, ident), ident, stop, step, outputs) for ident, stop, step, outputs in ME_MODELS]
+    if fixture is not None:
+        cases.append((fixture, "first_order", 5.0, 0.1, ["x", "y"]))
+    for fmu, label, stop, step, outputs in cases:
+        ref = simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="CVode", stop_time=stop,
+                           output_interval=step, relative_tolerance=ME_SOLVER_RTOL, record_events=False,
+                           output=outputs)
+        ours = tclrl_simulate(tclrl, fmu, stop, step, work / f"me_{label}.csv",
+                              ["--interface", "me", "--relative-tolerance", str(ME_SOLVER_RTOL),
+                               "--output-variables", ",".join(outputs)])
+        n = min(len(ref["time"]), len(ours["time"]))
+        same_rows = len(ref["time"]) == len(ours["time"])
+        if label == "terminate":
+            # Both stop at x = x_end = 0.5; fmpy's ME loop records no row at
+            # the termination time (its last is the grid point before), tclrl
+            # records one there, as for a CS FMU that terminates.
+            full = simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="CVode", stop_time=stop,
+                                output_interval=step, relative_tolerance=ME_SOLVER_RTOL, record_events=False,
+                                output=["x", "step_events"])
+            check("ME terminate: both stop at x_end = 0.5 after one step event",
+                  abs(ours["time"][-1] - 0.5) < 1e-9 and 0.5 - step - 1e-9 <= ref["time"][-1] <= 0.5
+                  and full["step_events"][-1] == 1
+                  and tclrl_last_step_events(tclrl, fmu, stop, step, work / "me_terminate_steps.csv") == 1,
+                  f"tclrl last row at t = {ours['time'][-1]!r}, fmpy last row at t = {ref['time'][-1]!r}, "
+                  f"one step event each")
+            # tclrl's extra rows: the grid point 0.5 and the termination
+            # just after it (the event is located on the far side of x = 0.5).
+            same_rows = len(ours["time"]) - len(ref["time"]) in (1, 2)
+        worst = max_rel_diff(ref["time"][:n], ours["time"][:n])
+        for o in outputs:
+            worst = max(worst, max_rel_diff(ref[o][:n], ours[o][:n]))
+        check(f"ME {label}: tclrl --interface me (BDF) == fmpy ModelExchange (CVode)",
+              same_rows and worst <= RTOL_ME,
+              f"max relative difference {worst:.3e} (tolerance {RTOL_ME:g}) over {n} rows "
+              f"({len(ref['time'])} fmpy, {len(ours['time'])} tclrl), outputs {', '.join(outputs)}")
+
+
+def tclrl_last_step_events(tclrl, fmu, stop, step, path):
+    """The last step_events value of a tclrl ME run of the terminate model."""
+    ours = tclrl_simulate(tclrl, fmu, stop, step, path, ["--interface", "me", "--relative-tolerance",
+                                                          str(ME_SOLVER_RTOL), "--output-variables", "step_events"])
+    return ours["step_events"][-1]
 
 
 def check_self_termination(tclrl, work):
@@ -229,6 +312,7 @@ def main():
             check_plain_simulation(tclrl, fixture, "fixture first_order", 10.0, 0.1, work)
             check_fixture_options(tclrl, fixture, work)
             check_self_termination(tclrl, work)
+        check_model_exchange(tclrl, fixture, work)
         check_plain_simulation(tclrl, fmu, "Feeder (k_in = 0)", 200.0, 1.0, work)
 
         problems = validate_fmu(str(fmu))

@@ -199,10 +199,15 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", args.out.display()))?;
     file.commit()?;
     if let SimulationEnd::Terminated { time } = summary.end {
+        let how = match plan.interface {
+            fmi2::Interface::CoSimulation => {
+                "fmi2DoStep returned fmi2Discard with fmi2Terminated = true"
+            }
+            fmi2::Interface::ModelExchange => "it set terminateSimulation",
+        };
         eprintln!(
-            "note: the FMU ended the simulation itself at t = {time} (fmi2DoStep returned \
-             fmi2Discard with fmi2Terminated = true), before the stop time {}; {} rows up to \
-             t = {time} written to {}",
+            "note: the FMU ended the simulation itself at t = {time} ({how}), before the stop \
+             time {}; {} rows up to t = {time} written to {}",
             plan.grid.stop,
             summary.rows,
             args.out.display()
