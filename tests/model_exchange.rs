@@ -170,7 +170,10 @@ fn fmu_simulate_interface_me_matches_the_closed_form_and_cs() {
         let x = common::column(&out, "x");
         assert_eq!(t.len(), 31);
         for (ti, xi) in t.iter().zip(&x) {
-            assert!((xi - (-ti).exp()).abs() < 1e-7, "{interface} {solver}: x({ti}) = {xi}");
+            assert!(
+                (xi - (-ti).exp()).abs() < 1e-7,
+                "{interface} {solver}: x({ti}) = {xi}"
+            );
         }
     }
     // An ME-only FMU is simulated through Model Exchange without asking.
@@ -185,7 +188,10 @@ fn fmu_simulate_interface_me_matches_the_closed_form_and_cs() {
     ]);
     assert_eq!(common::column(&out, "time").len(), 51);
     let info = ok(&["fmu", "info", only.to_str().unwrap()]);
-    assert!(info.contains("Model Exchange") && info.contains("ME Model Identifier"), "{info}");
+    assert!(
+        info.contains("Model Exchange") && info.contains("ME Model Identifier"),
+        "{info}"
+    );
     let validate = ok(&["fmu", "validate", only.to_str().unwrap(), "--run"]);
     assert!(validate.contains("fmi2NewDiscreteStates"), "{validate}");
 }

@@ -1,10 +1,15 @@
-//! Load and step any FMI 2.0 Co-Simulation FMU on Linux x86-64.
+//! Load and drive any FMI 2.0 FMU on Linux x86-64, through either
+//! interface.
 //!
 //! Two levels, as in fmpy: one call that runs a whole simulation
 //! ([`simulate`], [`simulate_streaming`]: options in, rows out, see
 //! [`simulation`]), over a faithful, phase-checked FMI layer ([`Fmu`],
-//! [`CoSimulationInstance`]). [`FmuArchive`] and [`validate_fmu`] read and
-//! check an FMU without loading its code.
+//! [`CoSimulationInstance`], [`ModelExchangeInstance`]). [`FmuArchive`] and
+//! [`validate_fmu`] read and check an FMU without loading its code.
+//! [`Stepper`] is the communication-step surface every loop drives: a
+//! Co-Simulation instance is one; a Model Exchange instance becomes one
+//! through the `me-driver` crate's integrator (kept out of this crate, the
+//! faithful FMI layer).
 //!
 //! ```no_run
 //! # fn main() -> Result<(), fmi2::SimulationError> {

@@ -178,8 +178,9 @@ impl FmuSimulator {
         let md = fmu.model_description();
         let interface = match interface {
             Some(i) => i,
-            None => fmi2::default_interface(md)
-                .ok_or_else(|| fmi_err(0.0, Fmi2Error::NoInterface))?,
+            None => {
+                fmi2::default_interface(md).ok_or_else(|| fmi_err(0.0, Fmi2Error::NoInterface))?
+            }
         };
         let vars = variable_table(md);
         let caps = capabilities_of(md, interface);

@@ -60,7 +60,10 @@ fn step_cost(c: &mut Criterion) {
         ("me_tsit45", Interface::ModelExchange, Method::Tsit45),
     ] {
         let x = run(&mut ready(&fmu, interface, method));
-        assert!((x - (1.0 - (-10.0f64).exp())).abs() < 1e-4, "{name}: x(10) = {x}");
+        assert!(
+            (x - (1.0 - (-10.0f64).exp())).abs() < 1e-4,
+            "{name}: x(10) = {x}"
+        );
         g.bench_function(name, |b| {
             b.iter_batched(
                 || ready(&fmu, interface, method),

@@ -11,11 +11,14 @@ use crate::{DriverOptions, DriverState, ModelExchangeDriver};
 
 /// A Co-Simulation instance or a driven Model Exchange instance.
 #[derive(Debug)]
+// Neither is boxed: the Co-Simulation step is the hot path of every
+// experiment and should not pay an indirection.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyInstance {
     /// The FMU integrates itself (`fmi2DoStep`).
     CoSimulation(CoSimulationInstance),
     /// Our integrator drives the FMU's equations.
-    ModelExchange(Box<ModelExchangeDriver>),
+    ModelExchange(ModelExchangeDriver),
 }
 
 /// A saved state of an [`AnyInstance`] ([`AnyInstance::get_state`]).
@@ -47,12 +50,12 @@ impl AnyInstance {
                 AnyInstance::CoSimulation(fmu.instantiate_with(instance_name, instance_options)?)
             }
             Interface::ModelExchange => {
-                AnyInstance::ModelExchange(Box::new(ModelExchangeDriver::instantiate(
+                AnyInstance::ModelExchange(ModelExchangeDriver::instantiate(
                     fmu,
                     instance_name,
                     instance_options,
                     driver_options,
-                )?))
+                )?)
             }
         })
     }
@@ -60,14 +63,14 @@ impl AnyInstance {
     fn stepper(&self) -> &dyn Stepper {
         match self {
             AnyInstance::CoSimulation(i) => i,
-            AnyInstance::ModelExchange(d) => &**d,
+            AnyInstance::ModelExchange(d) => d,
         }
     }
 
     fn stepper_mut(&mut self) -> &mut dyn Stepper {
         match self {
             AnyInstance::CoSimulation(i) => i,
-            AnyInstance::ModelExchange(d) => &mut **d,
+            AnyInstance::ModelExchange(d) => d,
         }
     }
 
