@@ -89,13 +89,13 @@ fn fmu_validate_prints_one_line_per_problem_with_its_xml_line() {
     assert!(
         lines
             .iter()
-            .any(|l| l.starts_with("modelDescription.xml:26:5: the unit \"1/min\"")),
+            .any(|l| l.starts_with("modelDescription.xml:30:5: the unit \"1/min\"")),
         "{text}"
     );
     assert!(
         lines
             .iter()
-            .any(|l| l.starts_with("modelDescription.xml:30:5: duplicate variable name 'x'")),
+            .any(|l| l.starts_with("modelDescription.xml:34:5: duplicate variable name 'x'")),
         "{text}"
     );
     assert!(

@@ -35,6 +35,10 @@ use crate::DriverOptions;
 /// At most this many event iterations at one time instant.
 const MAX_EVENT_ITERATIONS: usize = 1000;
 
+/// At most this many events in a row without time advancing (a model
+/// whose event indicator stays at a crossing, or chattering).
+const MAX_EVENTS_WITHOUT_PROGRESS: usize = 1000;
+
 /// A time event this close to the end of a step (relative to the time)
 /// is handled at the end of the step.
 const TIME_EVENT_TOLERANCE: f64 = 1e-12;
@@ -367,6 +371,7 @@ impl ModelExchangeDriver {
     /// Integrates from `self.time` to `t_end`, handling events on the way.
     fn integrate_to(&mut self, t_end: f64) -> Result<StepOutcome, Fmi2Error> {
         let close = |a: f64, b: f64| (a - b).abs() <= TIME_EVENT_TOLERANCE * a.abs().max(1.0);
+        let (mut stuck, mut last_event_time) = (0usize, f64::NAN);
         loop {
             let time_event = self
                 .next_event_time
@@ -394,6 +399,23 @@ impl ModelExchangeDriver {
                 Stop::StateEvent | Stop::StepEvent => true,
                 Stop::Reached => time_event.is_some_and(|te| close(te, self.time)),
             };
+            if event {
+                if self.time == last_event_time {
+                    stuck += 1;
+                    if stuck == MAX_EVENTS_WITHOUT_PROGRESS {
+                        return Err(Fmi2Error::IntegrationFailed {
+                            method: self.options.method.name(),
+                            time: self.time,
+                            message: format!(
+                                "{MAX_EVENTS_WITHOUT_PROGRESS} events in a row at the same time: \
+                                 the model's event indicators do not move away from zero"
+                            ),
+                        });
+                    }
+                } else {
+                    (stuck, last_event_time) = (0, self.time);
+                }
+            }
             if event && self.handle_event()? {
                 return Ok(StepOutcome::Terminated {
                     last_successful_time: self.time,
