@@ -106,12 +106,37 @@ fn q_learning_runs_on_the_model_exchange_interface_with_only_the_interface_chang
         ]);
         metrics.push(mean_test_metric(&out));
     }
-    // The FMU's RK4 and our BDF agree to ~1e-6 on x, so the greedy test
-    // episodes of the two runs end near the same distance.
+    // The FMU's RK4 and our BDF (default tolerance 1e-5) agree to ~1e-6 on
+    // x, far from every bin edge: the same seed gives the same episodes,
+    // the same actions and the same learned policy on both interfaces, with
+    // distances that differ only by the integrators' difference.
     let (cs, me) = (metrics[0], metrics[1]);
     eprintln!("mean test distance |x - 0.5|: cs {cs}, me {me}");
     assert!(cs.is_finite() && me.is_finite());
-    assert!((cs - me).abs() < 0.05, "test distance: cs {cs}, me {me}");
+    let (header, cs_rows) = common::read_csv(&dir.path().join("cs/episodes.csv"));
+    let (_, me_rows) = common::read_csv(&dir.path().join("me/episodes.csv"));
+    assert_eq!(cs_rows.len(), 43, "40 training and 3 test episodes");
+    assert_eq!(cs_rows.len(), me_rows.len());
+    let distance = header.iter().position(|h| h == "distance").unwrap();
+    let mut worst = 0.0f64;
+    for (c, m) in cs_rows.iter().zip(&me_rows) {
+        for (i, (a, b)) in c.iter().zip(m).enumerate() {
+            if i == distance {
+                worst = worst.max((a.parse::<f64>().unwrap() - b.parse::<f64>().unwrap()).abs());
+            } else {
+                assert_eq!(a, b, "column {} of {c:?} vs {m:?}", header[i]);
+            }
+        }
+    }
+    eprintln!("max |distance cs - distance me| over all episodes: {worst:.2e}");
+    assert!(worst < 1e-5, "episode distances differ by up to {worst:e}");
+    let actions = |interface: &str| {
+        common::column(
+            &dir.path().join(interface).join("trajectory_test_r0.csv"),
+            "u",
+        )
+    };
+    assert_eq!(actions("cs"), actions("me"), "greedy test actions");
 
     // `env check` names the interface it checked against.
     let out = ok(&["env", "check", env.to_str().unwrap(), "--interface", "me"]);

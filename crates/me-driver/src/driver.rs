@@ -36,7 +36,8 @@ use crate::DriverOptions;
 const MAX_EVENT_ITERATIONS: usize = 1000;
 
 /// At most this many events in a row without time advancing (a model
-/// whose event indicator stays at a crossing, or chattering).
+/// whose event indicator stays at a crossing, or chattering): each less
+/// than [`TIME_EVENT_TOLERANCE`] (relative to the time) after the last.
 const MAX_EVENTS_WITHOUT_PROGRESS: usize = 1000;
 
 /// A time event this close to the end of a step (relative to the time)
@@ -400,21 +401,23 @@ impl ModelExchangeDriver {
                 Stop::Reached => time_event.is_some_and(|te| close(te, self.time)),
             };
             if event {
-                if self.time == last_event_time {
+                if close(self.time, last_event_time) {
                     stuck += 1;
                     if stuck == MAX_EVENTS_WITHOUT_PROGRESS {
                         return Err(Fmi2Error::IntegrationFailed {
                             method: self.options.method.name(),
                             time: self.time,
                             message: format!(
-                                "{MAX_EVENTS_WITHOUT_PROGRESS} events in a row at the same time: \
-                                 the model's event indicators do not move away from zero"
+                                "{MAX_EVENTS_WITHOUT_PROGRESS} events in a row without time \
+                                 advancing: the model's event indicators do not move away \
+                                 from zero (chattering)"
                             ),
                         });
                     }
                 } else {
-                    (stuck, last_event_time) = (0, self.time);
+                    stuck = 0;
                 }
+                last_event_time = self.time;
             }
             if event && self.handle_event()? {
                 return Ok(StepOutcome::Terminated {

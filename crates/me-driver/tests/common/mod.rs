@@ -64,25 +64,36 @@ fn zip_fmu(path: &Path, xml: &[u8], identifier: &str, library: &Path, source: (&
 
 /// The FMU of one model of `me_models.c` (built once per test process).
 pub fn model_fmu(identifier: &str) -> PathBuf {
+    model_fmu_variant(identifier, &[])
+}
+
+/// One model of `me_models.c` built with extra `-D` defines (its
+/// misbehaving variants), once per test process and set of defines.
+pub fn model_fmu_variant(identifier: &str, defines: &[&str]) -> PathBuf {
     static BUILT: OnceLock<Mutex<HashMap<String, PathBuf>>> = OnceLock::new();
     let mut built = BUILT
         .get_or_init(|| Mutex::new(HashMap::new()))
         .lock()
         .unwrap();
-    if let Some(p) = built.get(identifier) {
+    let key = std::iter::once(identifier)
+        .chain(defines.iter().copied())
+        .collect::<Vec<_>>()
+        .join(" ");
+    if let Some(p) = built.get(&key) {
         return p.clone();
     }
     let source = fixtures().join("me_models.c");
-    let so = build_dir().join(format!("{identifier}.so"));
-    compile(
-        &source,
-        &[format!("-DMODEL_{}", identifier.to_uppercase())],
-        &so,
-    );
+    // One directory per build: the library's file name is the identifier.
+    let dir = build_dir().join(format!("build-{}", built.len()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let so = dir.join(format!("{identifier}.so"));
+    let mut flags = vec![format!("-DMODEL_{}", identifier.to_uppercase())];
+    flags.extend(defines.iter().map(|d| format!("-D{d}")));
+    compile(&source, &flags, &so);
     let xml = std::fs::read(fixtures().join(format!("{identifier}.xml"))).unwrap();
-    let fmu = build_dir().join(format!("{identifier}.fmu"));
+    let fmu = dir.join(format!("{identifier}.fmu"));
     zip_fmu(&fmu, &xml, identifier, &so, ("me_models.c", &source));
-    built.insert(identifier.to_string(), fmu.clone());
+    built.insert(key, fmu.clone());
     fmu
 }
 
