@@ -3,10 +3,13 @@
 of `cargo bench -p me-driver --bench step_cost`): Model Exchange with
 CVode (rtol 1e-6) and Co-Simulation, x0 = 0, u = 1, steps of 0.01 s.
 
-Per step = (time of a 2000-step run - time of a 1000-step run) / 1000, the
-median of paired rounds, so extraction, loading and instantiation cancel.
+Per step = (time of a 2N-step run - time of an N-step run) / N (N = --steps,
+default 10,000), the median of paired rounds, so extraction, loading and
+instantiation cancel; N is large enough that the difference (0.05-0.3 s)
+stands well above this machine's noise (with N = 1000 single rounds ranged
+from -40 to +60 us per step).
 
-    .venv/bin/python scripts/bench/me_fmpy.py [--rounds 7]
+    .venv/bin/python scripts/bench/me_fmpy.py [--rounds 7] [--steps 10000]
 """
 
 import argparse
@@ -46,18 +49,21 @@ def run(fmu, fmi_type, stop):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--steps", type=int, default=10_000)
     args = ap.parse_args()
+    n = args.steps
+    stop = n * 0.01
     with tempfile.TemporaryDirectory() as tmp:
         fmu = build(Path(tmp))
         for fmi_type in ["ModelExchange", "CoSimulation"]:
-            run(fmu, fmi_type, 10.0)  # warm-up
+            run(fmu, fmi_type, stop)  # warm-up
             per_step = []
             for _ in range(args.rounds):
-                short = run(fmu, fmi_type, 10.0)
-                long = run(fmu, fmi_type, 20.0)
-                per_step.append((long - short) / 1000)
+                short = run(fmu, fmi_type, stop)
+                long = run(fmu, fmi_type, 2 * stop)
+                per_step.append((long - short) / n)
             print(f"fmpy {fmi_type}: {statistics.median(per_step) * 1e6:.2f} us per step "
-                  f"(median of {args.rounds} paired rounds; min {min(per_step) * 1e6:.2f}, "
+                  f"(median of {args.rounds} paired rounds of {n} and {2 * n} steps; min {min(per_step) * 1e6:.2f}, "
                   f"max {max(per_step) * 1e6:.2f})")
     return 0
 
