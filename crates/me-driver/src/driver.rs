@@ -16,7 +16,8 @@
 //!    step) ends the run: [`StepOutcome::Terminated`] at that time.
 //!
 //! Inputs set between steps: continuous inputs directly (continuous-time
-//! mode allows it) and the integrator restarts, since `der(x)` jumps;
+//! mode allows it) and the integrator restarts, since `der(x)` jumps; an
+//! event indicator the new value moved across zero is an event at once;
 //! discrete inputs and tunable parameters through event mode (set, event
 //! iteration, back), as FMI 2.0 requires.
 
@@ -292,6 +293,19 @@ impl ModelExchangeDriver {
         Ok(())
     }
 
+    /// The event indicators at the driver's time and states (none read
+    /// when the model has none).
+    fn event_indicators(&mut self) -> Result<Vec<f64>, Fmi2Error> {
+        let nz = lock(&self.shared).nz;
+        if nz == 0 {
+            return Ok(Vec::new());
+        }
+        self.sync_point()?;
+        let mut z = vec![0.0; nz];
+        lock(&self.shared).inst.get_event_indicators(&mut z)?;
+        Ok(z)
+    }
+
     fn make_integrator(&mut self) -> Result<(), Fmi2Error> {
         let rtol = self
             .options
@@ -345,10 +359,25 @@ impl ModelExchangeDriver {
         if phase != Phase::ContinuousTimeMode {
             return set(&mut lock(&self.shared).inst);
         }
+        // A continuous input can move an event indicator across zero at
+        // once; the restarted solver would only compare the indicators
+        // after the jump, so the crossing is an event here and now.
+        let before = self.event_indicators()?;
         let direct = set(&mut lock(&self.shared).inst);
         match direct {
             Ok(()) => {
-                self.restart_integrator();
+                let after = self.event_indicators()?;
+                let crossed = before
+                    .iter()
+                    .zip(&after)
+                    .any(|(b, a)| (*b > 0.0) != (*a > 0.0));
+                if crossed {
+                    if self.handle_event()? {
+                        self.terminated = Some(self.time);
+                    }
+                } else {
+                    self.restart_integrator();
+                }
                 Ok(())
             }
             Err(Fmi2Error::SetNotAllowed { .. }) => {

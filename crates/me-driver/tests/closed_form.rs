@@ -246,3 +246,52 @@ fn a_model_requesting_termination_ends_the_run_there() {
         assert!((0.25..0.5).contains(&ts), "{method}: step event at {ts}");
     }
 }
+
+#[test]
+fn an_input_that_moves_an_event_indicator_across_zero_is_an_event_at_that_time() {
+    // x = t; u = 10, then 0.2 from t = 0.5 (x > u at once), 2.5 from t = 2
+    // (x < u at once), and x crosses u = 2.5 at t = 2.5 (a state event).
+    let table =
+        InputTable::from_csv_reader("time,u\n0,10\n0.5,0.2\n2,2.5\n".as_bytes(), "inline").unwrap();
+    for method in [Method::Bdf, Method::Tsit45] {
+        let r = run_with(
+            &common::model_fmu("threshold"),
+            3.0,
+            0.1,
+            method,
+            1e-9,
+            SimulationOptions {
+                inputs: Some(table.clone()),
+                ..SimulationOptions::default()
+            },
+        );
+        let (switches, t_switch, above) = (
+            r.column("switches").unwrap(),
+            r.column("t_switch").unwrap(),
+            r.column("above").unwrap(),
+        );
+        let at = |t: f64| r.time.iter().position(|&ti| (ti - t).abs() < 1e-9).unwrap();
+        assert_eq!((switches[at(0.4)], above[at(0.4)]), (0.0, 0.0), "{method}");
+        assert_eq!(
+            (switches[at(1.0)], t_switch[at(1.0)]),
+            (1.0, 0.5),
+            "{method}"
+        );
+        assert_eq!(above[at(1.0)], 1.0, "{method}");
+        assert_eq!(
+            (switches[at(2.2)], t_switch[at(2.2)]),
+            (2.0, 2.0),
+            "{method}"
+        );
+        assert_eq!(above[at(2.2)], 0.0, "{method}");
+        let last = r.time.len() - 1;
+        assert_eq!((switches[last], above[last]), (3.0, 1.0), "{method}");
+        assert!(
+            (t_switch[last] - 2.5).abs() < 1e-7,
+            "{method}: crossing of u = 2.5 located at {}",
+            t_switch[last]
+        );
+        let err = max_error(&r, "x", |t| t);
+        assert!(err < 1e-9, "{method}: max |x - t| = {err:e}");
+    }
+}

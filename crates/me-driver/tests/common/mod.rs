@@ -11,7 +11,14 @@ use std::sync::{Mutex, OnceLock};
 use zip::write::SimpleFileOptions;
 
 /// The models of `me_models.c`, by model identifier.
-pub const MODELS: [&str; 5] = ["decay", "bouncing_ball", "stair", "stiff", "terminate"];
+pub const MODELS: [&str; 6] = [
+    "decay",
+    "bouncing_ball",
+    "stair",
+    "stiff",
+    "terminate",
+    "threshold",
+];
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
