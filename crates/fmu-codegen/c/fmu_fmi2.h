@@ -129,4 +129,30 @@ FMU_EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind
 FMU_EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s,
                                           fmi2String *value);
 
+/* Model Exchange */
+typedef struct {
+    fmi2Boolean newDiscreteStatesNeeded;
+    fmi2Boolean terminateSimulation;
+    fmi2Boolean nominalsOfContinuousStatesChanged;
+    fmi2Boolean valuesOfContinuousStatesChanged;
+    fmi2Boolean nextEventTimeDefined;
+    fmi2Real nextEventTime;
+} fmi2EventInfo;
+
+FMU_EXPORT fmi2Status fmi2EnterEventMode(fmi2Component c);
+FMU_EXPORT fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo);
+FMU_EXPORT fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c);
+FMU_EXPORT fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
+                                                  fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                                  fmi2Boolean *enterEventMode,
+                                                  fmi2Boolean *terminateSimulation);
+FMU_EXPORT fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time);
+FMU_EXPORT fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx);
+FMU_EXPORT fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx);
+FMU_EXPORT fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[],
+                                             size_t ni);
+FMU_EXPORT fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx);
+FMU_EXPORT fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[],
+                                                        size_t nx);
+
 #endif

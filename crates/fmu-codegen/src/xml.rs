@@ -62,6 +62,18 @@ pub(crate) fn model_description(model: &Model, an: &Analysis, generation_tool: &
         escape(generation_tool),
         an.relations.len()
     );
+    // Model Exchange first (the schema's order): the same binary, the
+    // importer integrating; no step events, so no completed-step calls.
+    let _ = writeln!(
+        o,
+        "  <ModelExchange modelIdentifier=\"{}\" completedIntegratorStepNotNeeded=\"true\" canGetAndSetFMUstate=\"true\" canSerializeFMUstate=\"true\" providesDirectionalDerivative=\"false\">",
+        escape(&model.identifier)
+    );
+    o.push_str("    <SourceFiles>\n");
+    for f in SOURCE_FILES {
+        let _ = writeln!(o, "      <File name=\"{f}\"/>");
+    }
+    o.push_str("    </SourceFiles>\n  </ModelExchange>\n");
     let _ = writeln!(
         o,
         "  <CoSimulation modelIdentifier=\"{}\" canHandleVariableCommunicationStepSize=\"true\" canInterpolateInputs=\"false\" maxOutputDerivativeOrder=\"0\" canGetAndSetFMUstate=\"true\" canSerializeFMUstate=\"true\" providesDirectionalDerivative=\"false\">",

@@ -435,16 +435,15 @@ fn run_to(
         return Ok((Stop::Reached, solver.t()));
     }
     loop {
+        let t_prev = solver.t();
         let reason = solver.step().map_err(|e| (solver.t(), e.to_string()))?;
         if let Some(e) = lock(shared).error.as_ref() {
             return Err((solver.t(), e.to_string()));
         }
         match reason {
-            OdeSolverStopReason::RootFound(t_root, _) => {
-                solver
-                    .interpolate(t_root, y)
-                    .map_err(|e| (t_root, e.to_string()))?;
-                return Ok((Stop::StateEvent, t_root));
+            OdeSolverStopReason::RootFound(t_root, index) => {
+                let t = past_the_crossing(solver, shared, t_prev, t_root, index, y)?;
+                return Ok((Stop::StateEvent, t));
             }
             OdeSolverStopReason::InternalTimestep | OdeSolverStopReason::TstopReached => {
                 *steps += 1;
@@ -476,5 +475,58 @@ fn run_to(
                 }
             }
         }
+    }
+}
+
+/// The first time at or after `t_root` (diffsol's root, within the last
+/// step `(t_prev, solver.t()]`) where indicator `index` has strictly the
+/// other sign than at `t_prev`, with the states there in `y`.
+///
+/// diffsol's secant iteration may stop exactly on `z = 0` (it did on the
+/// feeder: a temperature reached its threshold 20.25 to the bit). An FMU
+/// whose relation is strict (`theta > theta_max`) then sees no change, and
+/// after the restart diffsol counts no sign change from a zero start
+/// (`g0 * g1 < 0`), so the crossing would be lost for good. The root is
+/// pushed forward by doubling steps from a few ulps until it is past.
+fn past_the_crossing(
+    solver: &mut dyn Stepping,
+    shared: &Shared,
+    t_prev: f64,
+    t_root: f64,
+    index: usize,
+    y: &mut [f64],
+) -> Result<f64, (f64, String)> {
+    let t_end = solver.t();
+    let nz = lock(shared).nz;
+    if index >= nz {
+        solver
+            .interpolate(t_root, y)
+            .map_err(|e| (t_root, e.to_string()))?;
+        return Ok(t_root);
+    }
+    let mut z = vec![0.0; nz];
+    let mut indicator_at = |t: f64, y: &mut [f64]| -> Result<f64, (f64, String)> {
+        if t >= t_end {
+            solver.y(y);
+        } else {
+            solver.interpolate(t, y).map_err(|e| (t, e.to_string()))?;
+        }
+        let mut m = lock(shared);
+        m.indicators(t.min(t_end), y, &mut z);
+        if let Some(e) = m.error.as_ref() {
+            return Err((t, e.to_string()));
+        }
+        Ok(z[index])
+    };
+    let before = indicator_at(t_prev, y)?;
+    let mut t = t_root;
+    let mut delta = 4.0 * f64::EPSILON * t_root.abs().max(1.0);
+    loop {
+        let now = indicator_at(t, y)?;
+        if now * before < 0.0 || t >= t_end {
+            return Ok(t.min(t_end));
+        }
+        t = (t_root + delta).min(t_end);
+        delta *= 2.0;
     }
 }
