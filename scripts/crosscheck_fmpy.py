@@ -22,9 +22,11 @@ Run by scripts/test.sh inside the project venv (fmpy from scripts/requirements.t
    against fmpy's ME simulation (`fmi_type="ModelExchange"`, CVode, events
    not recorded as extra rows) on the me-driver test models (exponential
    decay, bouncing ball, stair of time events, stiff linear system with
-   stiffness ratio 1e6, a model that requests termination) and on the
-   first-order fixture, both at relative tolerance 1e-9: max relative
-   difference within RTOL_ME.
+   stiffness ratio 1e6, a model that requests termination), on the
+   first-order fixture and on the exported feeder (its ModelExchange
+   interface, with the seeded k_in schedule of check 2), all at
+   relative tolerance 1e-9: max relative difference within RTOL_ME
+   (RTOL_ME_FEEDER for the feeder, see there).
 
 Exits non-zero with a message naming the failed check.
 """
@@ -52,6 +54,11 @@ RTOL = 1e-9
 # tolerance 1e-9 each: their results agree to about that, not to the bit.
 ME_SOLVER_RTOL = 1e-9
 RTOL_ME = 1e-6
+# The feeder with k_in changing every second (20 thermostats, ~100 events):
+# fmpy's ModelExchange result itself differs from its own CoSimulation one
+# (and from the native model) by up to ~4.4e-6 relative, tclrl's by ~4e-7,
+# so the two ME runs are compared to this bound.
+RTOL_ME_FEEDER = 1e-5
 # (model identifier, stop time, output interval, outputs compared)
 ME_MODELS = [
     ("decay", 5.0, 0.1, ["x"]),
@@ -280,6 +287,39 @@ def check_schedule(tclrl, fmu, label, schedule, stop, work):
     return ref
 
 
+def check_feeder_model_exchange(tclrl, fmu, schedule, stop, work):
+    """The feeder's Model Exchange interface: tclrl's BDF against fmpy's
+    CVode, both at ME_SOLVER_RTOL, with the seeded k_in schedule."""
+    outputs = ["P_total", "P_ref", "v"]
+    sched_csv = work / "schedule_me.csv"
+    with open(sched_csv, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time", "k_in"])
+        w.writerows(schedule)
+    ref = simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="CVode", stop_time=stop, output_interval=1.0,
+                       relative_tolerance=ME_SOLVER_RTOL, record_events=False,
+                       input=fmpy_input(schedule, stop), output=outputs)
+    ours = tclrl_simulate(tclrl, fmu, stop, 1.0, work / "feeder_me.csv",
+                          ["--interface", "me", "--relative-tolerance", str(ME_SOLVER_RTOL),
+                           "--input-file", str(sched_csv)])
+    cs = simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=stop, output_interval=1.0,
+                      input=fmpy_input(schedule, stop), output=outputs)
+    n = min(len(ref["time"]), len(ours["time"]))
+
+    def worst(a, b):
+        w = max_rel_diff(a["time"][:n], b["time"][:n])
+        for o in outputs:
+            w = max(w, max_rel_diff(a[o][:n], b[o][:n]))
+        return w
+
+    me_me, ours_cs, fmpy_cs = worst(ref, ours), worst(ours, cs), worst(ref, cs)
+    check("ME Feeder: seeded k_in schedule, tclrl --interface me (BDF) == fmpy ModelExchange (CVode)",
+          len(ref["time"]) == len(ours["time"]) and me_me <= RTOL_ME_FEEDER,
+          f"max relative difference {me_me:.3e} (tolerance {RTOL_ME_FEEDER:g}) over {n} rows "
+          f"({len(ref['time'])} fmpy, {len(ours['time'])} tclrl), outputs {', '.join(outputs)}; "
+          f"against the CS interface (fmpy): tclrl ME {ours_cs:.3e}, fmpy ME {fmpy_cs:.3e}")
+
+
 def check_source_build(fmu, schedule, stop, binary_result, work):
     from fmpy import extract
     from fmpy.build import build_platform_binary
@@ -322,6 +362,7 @@ def main():
         schedule = k_schedule(args.seed, stop)
         print(f"k_in schedule seed: {args.seed}")
         binary_result = check_schedule(tclrl, fmu, "Feeder", schedule, stop, work)
+        check_feeder_model_exchange(tclrl, fmu, schedule, stop, work)
         check_source_build(fmu, schedule, stop, binary_result, work)
 
     failed = [n for n, ok in CHECKS if not ok]

@@ -25,9 +25,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Export a Modelica model to an FMI 2.0 Co-Simulation FMU.
+    /// Export a Modelica model to an FMI 2.0 FMU (Co-Simulation and Model Exchange).
     Export(feeder::ExportArgs),
-    /// Inspect or simulate any FMI 2.0 Co-Simulation FMU.
+    /// Inspect or simulate any FMI 2.0 FMU (Co-Simulation or Model Exchange).
     #[command(subcommand)]
     Fmu(fmu_cmd::FmuCommand),
     /// Simulate the feeder on the native or the FMU backend.

@@ -1166,10 +1166,15 @@ fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2S
 
 /* The importer integrates der(x) from fmi2GetDerivatives; the states are
  * c->x and the time c->s.time, as set by fmi2SetContinuousStates and
- * fmi2SetTime. Between events the relations stay frozen (md.rel) and each
- * relation's g = lhs - rhs is an event indicator: its sign is the
- * relation's value, so a sign change is a change the event iteration takes
- * over. */
+ * fmi2SetTime. Between events the relations stay frozen (md.rel); relation
+ * k's event indicator is z = m + (rel ? +d : -d), m = g = lhs - rhs
+ * oriented so that m > 0 where the relation is true (rel_dir), d =
+ * FMU_EVENT_HYSTERESIS. So z > 0 exactly when the frozen value is true,
+ * and z reaches 0 only once the relation has changed by d: an importer
+ * whose root finder lands on z = 0 to the bit (fmpy's CVode and diffsol
+ * both do, on thresholds such as 20.25) still finds the new value there,
+ * and z restarts at +-d, not at 0. */
+#define FMU_EVENT_HYSTERESIS 1e-12
 
 /* A Model Exchange call is allowed: an initialised ME instance, in Event
  * Mode (event_mode = 1), Continuous-Time Mode (0) or either (-1). */
@@ -1302,8 +1307,18 @@ fmi2Status fmi2GetEventIndicators(fmi2Component comp, fmi2Real eventIndicators[]
     st = refresh(c);
     if (st != fmi2OK) return st;
     if (ni > 0) {
+        size_t k;
         fmu_model_relations(&c->md, c->g, c->now);
-        memcpy(eventIndicators, c->g, ni * sizeof(double));
+        for (k = 0; k < ni; k++) {
+            int dir = info->rel_dir[k];
+            if (dir == 0) {
+                eventIndicators[k] = c->g[k];
+            } else {
+                double m = dir > 0 ? c->g[k] : -c->g[k];
+                eventIndicators[k] =
+                    m + (c->md.rel[k] ? FMU_EVENT_HYSTERESIS : -FMU_EVENT_HYSTERESIS);
+            }
+        }
     }
     return fmi2OK;
 }

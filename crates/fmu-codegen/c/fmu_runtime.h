@@ -57,6 +57,10 @@ typedef struct {
      * whole model. */
     const unsigned char *rel_fast;
     const int *rel_state_ptr, *rel_state_idx;
+    /* Per relation: +1 if true on the side lhs > rhs (> and >=), -1 if on
+     * lhs < rhs (< and <=), 0 for == and !=: the orientation of its Model
+     * Exchange event indicator. */
+    const signed char *rel_dir;
 } ModelInfo;
 
 #define FMU_QUIET_FALL 1

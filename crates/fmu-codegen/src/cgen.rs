@@ -579,10 +579,22 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
     let t_rel_fast = table(&mut o, "unsigned char", "rel_fast", &rel_fast);
     let t_rel_state_ptr = table(&mut o, "int", "rel_state_ptr", &rel_state_ptr);
     let t_rel_state_idx = table(&mut o, "int", "rel_state_idx", &rel_state_idx);
+    // Per relation: +1 if it is true on the side l > r, -1 if on l < r, 0
+    // for == and != (the Model Exchange event indicators' orientation).
+    let rel_dir: Vec<i8> = an
+        .relations
+        .iter()
+        .map(|r| match r.op {
+            CompareOp::Gt | CompareOp::Ge => 1,
+            CompareOp::Lt | CompareOp::Le => -1,
+            CompareOp::Eq | CompareOp::Ne => 0,
+        })
+        .collect();
+    let t_rel_dir = table(&mut o, "signed char", "rel_dir", &rel_dir);
     let n_cond: usize = model.whens.iter().map(|w| w.branches.len()).sum();
     let _ = writeln!(
         o,
-        "\nFMU_INTERNAL const ModelInfo fmu_model_info = {{\n    {}, {},\n    {}, {}, {},\n    {n_states}, {}, {n_cond}, {},\n    {}, {}, {},\n    {t_real_set}, {t_bool_set}, {t_int_set},\n    {t_real_names}, {t_bool_names}, {t_int_names},\n    {t_disc_real}, {t_disc_bool}, {t_disc_int},\n    {t_rel_quiet},\n    {t_rel_fast}, {t_rel_state_ptr}, {t_rel_state_idx}\n}};\n",
+        "\nFMU_INTERNAL const ModelInfo fmu_model_info = {{\n    {}, {},\n    {}, {}, {},\n    {n_states}, {}, {n_cond}, {},\n    {}, {}, {},\n    {t_real_set}, {t_bool_set}, {t_int_set},\n    {t_real_names}, {t_bool_names}, {t_int_names},\n    {t_disc_real}, {t_disc_bool}, {t_disc_int},\n    {t_rel_quiet},\n    {t_rel_fast}, {t_rel_state_ptr}, {t_rel_state_idx},\n    {t_rel_dir}\n}};\n",
         c_string(GUID_PLACEHOLDER),
         c_string(&model.identifier),
         an.n_real,

@@ -1,4 +1,5 @@
-//! Code generation of FMI 2.0 Co-Simulation FMUs from a causalised model.
+//! Code generation of FMI 2.0 FMUs (Co-Simulation and Model Exchange, one
+//! binary) from a causalised model.
 //!
 //! [`build_fmu`] turns an [`ir::Model`] into a `.fmu`: generated C for the
 //! equations (`sources/model.c`), a fixed runtime with the FMI API and the
@@ -72,6 +73,22 @@
 //! rise by changing in the other direction; such a change is taken over at
 //! the end of the accepted step (with the conditions' edge memory) instead of
 //! being located and restarting the integrator.
+//!
+//! # Model Exchange
+//!
+//! The same binary also implements the Model Exchange calls (the
+//! `ModelExchange` element, `completedIntegratorStepNotNeeded`): the
+//! importer sets time and states and reads `der(x)` from the same
+//! `fmu_model_eval`, with the relations frozen between events as above.
+//! Relation k's event indicator is its `g`, oriented so that it is positive
+//! where the relation is true (`rel_dir`), plus a hysteresis of ±1e-12 on
+//! the side of its frozen value: so `z > 0` exactly when the frozen value
+//! is true, and `z = 0` is reached only once the relation has changed. An
+//! importer whose root finder stops on `z = 0` to the bit (fmpy's CVode and
+//! diffsol both did, on the thermostat threshold 20.25) then finds the new
+//! value there instead of losing the crossing. `fmi2NewDiscreteStates`
+//! runs the whole event iteration above in one call; events never change
+//! the states; there are no time or step events.
 //!
 //! # Evaluation cost
 //!

@@ -1,5 +1,5 @@
-//! Modelica -> FMI 2.0 Co-Simulation FMU exporter, with rumoca 0.7.28 as the
-//! front end.
+//! Modelica -> FMI 2.0 FMU exporter (Co-Simulation and Model Exchange), with
+//! rumoca 0.7.28 as the front end.
 //!
 //! # Pipeline
 //!
