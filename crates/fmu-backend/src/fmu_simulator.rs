@@ -169,11 +169,13 @@ impl FmuSimulator {
     }
 
     /// Instantiate `fmu` through `interface` (`None`: the default one);
-    /// `driver` says how a Model Exchange instance is integrated.
+    /// `driver` says how a Model Exchange instance is integrated (without a
+    /// relative tolerance: the FMU's `DefaultExperiment` tolerance, as
+    /// `tclrl fmu simulate` does, else the driver's default).
     pub fn with_interface(
         fmu: Arc<fmi2::Fmu>,
         interface: Option<Interface>,
-        driver: DriverOptions,
+        mut driver: DriverOptions,
     ) -> Result<Self, SimError> {
         let md = fmu.model_description();
         let interface = match interface {
@@ -182,6 +184,12 @@ impl FmuSimulator {
                 fmi2::default_interface(md).ok_or_else(|| fmi_err(0.0, Fmi2Error::NoInterface))?
             }
         };
+        if driver.relative_tolerance.is_none() {
+            driver.relative_tolerance = md
+                .default_experiment
+                .and_then(|d| d.tolerance)
+                .filter(|t| t.is_finite() && *t > 0.0);
+        }
         let vars = variable_table(md);
         let caps = capabilities_of(md, interface);
         let refs = md
