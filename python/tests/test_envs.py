@@ -119,3 +119,21 @@ def test_fmu_env_takes_a_dict_and_an_fmu_override(feeder_fmu):
     native = tclrl.FmuEnv(doc)
     assert np.array_equal(obs, native.reset(seed=3)[0])
     assert "[[observation]]" in env.tclrl_spec.to_toml()
+
+
+def test_an_environment_files_interface_chooses_model_exchange():
+    """`interface = "me"` runs the FMU through tclrl's integrator; the
+    feeder's FMU from this exporter has both interfaces."""
+    fmu = tclrl.FeederEnv(backend="fmu").tclrl_spec.fmu_path
+    with open(ROOT / "examples/feeder/env.toml", "rb") as f:
+        doc = tomllib.load(f)
+    envs = {i: tclrl.FmuEnv({**doc, "interface": i}, fmu=fmu) for i in ("cs", "me")}
+    assert envs["me"].model.endswith(", Model Exchange)") and envs["cs"].model.endswith(", Co-Simulation)")
+    for env in envs.values():
+        env.reset(seed=4)
+        for a in [1, 3, 4, 0, 2] * 4:
+            env.step(a)
+    p_cs, p_me = (envs[i].trajectory()["P_total"] for i in ("cs", "me"))
+    assert len(p_me) == 21 and np.max(np.abs(p_cs - p_me)) < 1e-4
+    with pytest.raises(tclrl.ModelError, match="built-in simulator, not an FMU"):
+        tclrl.FmuEnv({**doc, "interface": "me"})

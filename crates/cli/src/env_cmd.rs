@@ -29,6 +29,9 @@ pub struct CheckArgs {
     /// Check against this FMU instead of the file's model.
     #[arg(long)]
     pub fmu: Option<PathBuf>,
+    /// The FMU's interface, overriding the file's `interface`.
+    #[arg(long, value_enum)]
+    pub interface: Option<crate::InterfaceArg>,
 }
 
 /// Read and parse an environment file (unknown keys are errors).
@@ -100,7 +103,13 @@ pub fn run(cmd: EnvCommand) -> Result<()> {
 }
 
 fn check(args: &CheckArgs) -> Result<()> {
-    let (_, spec) = load(&args.file)?;
+    let (_, mut spec) = load(&args.file)?;
+    if let Some(i) = args.interface {
+        spec.interface = Some(match i {
+            crate::InterfaceArg::Me => agent::FmuInterface::Me,
+            crate::InterfaceArg::Cs => agent::FmuInterface::Cs,
+        });
+    }
     let model = resolve_model(&args.file, &spec, args.fmu.as_deref(), None, false)?;
     let vars = model.variables();
     let problems = agent::check::check(&spec, &vars);

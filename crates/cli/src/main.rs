@@ -25,9 +25,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Export a Modelica model to an FMI 2.0 Co-Simulation FMU.
+    /// Export a Modelica model to an FMI 2.0 FMU (Co-Simulation and Model Exchange).
     Export(feeder::ExportArgs),
-    /// Inspect or simulate any FMI 2.0 Co-Simulation FMU.
+    /// Inspect or simulate any FMI 2.0 FMU (Co-Simulation or Model Exchange).
     #[command(subcommand)]
     Fmu(fmu_cmd::FmuCommand),
     /// Simulate the feeder on the native or the FMU backend.
@@ -107,6 +107,24 @@ pub(crate) fn positive(x: f64) -> bool {
 }
 
 /// Parse `NAME=VALUE`.
+/// `--interface me|cs`: which FMI interface of an FMU to drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum InterfaceArg {
+    /// Model Exchange: tclrl's integrator steps the model's equations.
+    Me,
+    /// Co-Simulation: the FMU's own solver steps it.
+    Cs,
+}
+
+impl InterfaceArg {
+    pub(crate) fn interface(self) -> fmi2::Interface {
+        match self {
+            InterfaceArg::Me => fmi2::Interface::ModelExchange,
+            InterfaceArg::Cs => fmi2::Interface::CoSimulation,
+        }
+    }
+}
+
 pub(crate) fn parse_assignment(s: &str) -> Result<(String, String), String> {
     let (name, value) = s
         .split_once('=')

@@ -47,6 +47,14 @@ pub enum ModelError {
         hint: String,
         built_in: String,
     },
+    #[error("{}: the FMU has no usable {interface} interface (it has: {has})", path.display())]
+    NoSuchInterface {
+        path: PathBuf,
+        interface: fmi2::Interface,
+        has: String,
+    },
+    #[error("{env}: `interface` (or --interface) chooses an FMU's interface; the file's model is a built-in simulator, not an FMU")]
+    InterfaceOfBuiltIn { env: String },
     #[error("{env}: the file names no model: give `fmu = \"...\"`, `modelica = {{ file = ..., model = ... }}` or `simulator = \"native-feeder\"` (or pass --fmu)")]
     NoModel { env: String },
     #[error("exporting {class} from {}", source_path.display())]
@@ -82,25 +90,54 @@ pub enum Backend {
 #[derive(Clone)]
 pub enum Model {
     /// The native feeder of `tcls` TCLs.
-    Native {
-        tcls: usize,
-    },
+    Native { tcls: usize },
     Fmu {
         fmu: Arc<fmi2::Fmu>,
         path: PathBuf,
+        /// `None`: the FMU's default interface.
+        interface: Option<fmi2::Interface>,
     },
 }
 
 impl Model {
-    /// Open an FMU (extracted once; every instance shares it).
+    /// Open an FMU (extracted once; every instance shares it), run
+    /// through its default interface.
     pub fn open_fmu(path: &Path) -> Result<Model, ModelError> {
+        Model::open_fmu_with(path, None)
+    }
+
+    /// Open an FMU to run through `interface` (an environment file's
+    /// `interface`; None: the FMU's default), checked to be one it has.
+    pub fn open_fmu_with(
+        path: &Path,
+        interface: Option<agent::FmuInterface>,
+    ) -> Result<Model, ModelError> {
         let fmu = fmi2::Fmu::open(path).map_err(|source| ModelError::Open {
             path: path.to_path_buf(),
             source: Box::new(source),
         })?;
+        let interface = interface.map(|i| match i {
+            agent::FmuInterface::Cs => fmi2::Interface::CoSimulation,
+            agent::FmuInterface::Me => fmi2::Interface::ModelExchange,
+        });
+        if let Some(i) = interface {
+            if !fmu.interfaces().contains(&i) {
+                return Err(ModelError::NoSuchInterface {
+                    path: path.to_path_buf(),
+                    interface: i,
+                    has: fmu
+                        .interfaces()
+                        .iter()
+                        .map(|i| i.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                });
+            }
+        }
         Ok(Model::Fmu {
             fmu: Arc::new(fmu),
             path: path.to_path_buf(),
+            interface,
         })
     }
 
@@ -110,10 +147,17 @@ impl Model {
                 tcls: NATIVE_FEEDER_TCLS,
             } => "the native feeder (simulator = \"native-feeder\")".into(),
             Model::Native { tcls } => format!("the native feeder of {tcls} TCLs"),
-            Model::Fmu { fmu, path } => format!(
-                "{} ({})",
+            Model::Fmu {
+                fmu,
+                path,
+                interface,
+            } => format!(
+                "{} ({}, {})",
                 fmu.model_description().model_name,
-                path.display()
+                path.display(),
+                interface
+                    .or_else(|| fmi2::default_interface(fmu.model_description()))
+                    .map_or("no interface".to_string(), |i| i.to_string())
             ),
         }
     }
@@ -136,7 +180,13 @@ impl Model {
     pub fn instantiate(&self) -> Result<Box<dyn Simulator>, SimError> {
         match self {
             Model::Native { tcls } => Ok(Box::new(NativeFeeder::new(*tcls))),
-            Model::Fmu { fmu, .. } => Ok(Box::new(fmu_backend::FmuSimulator::new(fmu.clone())?)),
+            Model::Fmu { fmu, interface, .. } => {
+                Ok(Box::new(fmu_backend::FmuSimulator::with_interface(
+                    fmu.clone(),
+                    *interface,
+                    me_driver::DriverOptions::default(),
+                )?))
+            }
         }
     }
 
@@ -177,13 +227,16 @@ pub fn base_dir(env_path: &Path) -> PathBuf {
 /// the feeder's file under `Backend::Fmu`, then the file's `fmu`,
 /// `modelica` or `simulator`.
 pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
+    let interface = spec.interface;
     if let Some(p) = how.fmu_override {
-        return Model::open_fmu(p);
+        return Model::open_fmu_with(p, interface);
     }
     let env = how.label.to_string();
     let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
     match how.backend {
-        Some(Backend::Fmu) if native_feeder => return Model::open_fmu(&(how.feeder_fmu)()?),
+        Some(Backend::Fmu) if native_feeder => {
+            return Model::open_fmu_with(&(how.feeder_fmu)()?, interface)
+        }
         Some(Backend::Native) if !native_feeder => {
             return Err(ModelError::NativeNeedsNativeFeeder { env })
         }
@@ -198,7 +251,7 @@ pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
         return Err(ModelError::SeveralModels { env });
     }
     if let Some(fmu) = &spec.fmu {
-        return Model::open_fmu(&how.base_dir.join(fmu));
+        return Model::open_fmu_with(&how.base_dir.join(fmu), interface);
     }
     if let Some(m) = &spec.modelica {
         let path = cached_export(
@@ -207,7 +260,10 @@ pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
             how.exporter_id,
             how.quiet,
         )?;
-        return Model::open_fmu(&path);
+        return Model::open_fmu_with(&path, interface);
+    }
+    if interface.is_some() {
+        return Err(ModelError::InterfaceOfBuiltIn { env });
     }
     match spec.simulator.as_deref() {
         Some("native-feeder") => Ok(Model::Native {
