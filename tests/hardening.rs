@@ -574,8 +574,14 @@ fn outside_the_project_the_feeder_is_exported_from_the_built_in_source_into_the_
         "{}",
         stderr(&out)
     );
+    // The built-in source, written beside its export (named by its digest).
+    let source = std::fs::read_dir(cache.join("sources"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("TCLGrid-"))
+        .expect("the feeder source in the cache");
     assert_eq!(
-        std::fs::read_to_string(cache.join("feeder/TCLGrid.mo")).unwrap(),
+        std::fs::read_to_string(source).unwrap(),
         std::fs::read_to_string(root().join("modelica/TCLGrid.mo")).unwrap()
     );
     assert!(h.join("x.csv").is_file());

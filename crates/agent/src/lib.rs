@@ -98,5 +98,5 @@ pub use feeder::{EnvConfig, InitMode, RplProfile, Termination, PAPER_TCLS};
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};
 pub use run_dir::{Mode, SimulatorIdentity};
-pub use spec::EnvSpec;
+pub use spec::{EnvSpec, FmuInterface};
 pub use stats::Stats;

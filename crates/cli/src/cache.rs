@@ -3,7 +3,7 @@
 //! archive's SHA-256, see `fmi2::unpack_cache`), FMUs exported from
 //! Modelica sources (`fmus/`: environment files' models, and the feeder of
 //! an installed `tclrl` run outside the project), the feeder source built
-//! into the binary (`feeder/`); and `tclrl cache dir|clean`.
+//! into the binary (`sources/`, see `env_model::embedded_feeder_fmu`); and `tclrl cache dir|clean`.
 
 use std::path::{Path, PathBuf};
 
@@ -19,18 +19,10 @@ pub enum CacheCommand {
     Clean,
 }
 
-/// The cache directory (see the module docs).
+/// The cache directory (see the module docs; the same as the Python
+/// module's).
 pub fn cache_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("TCLRL_CACHE_DIR").filter(|d| !d.is_empty()) {
-        return PathBuf::from(d);
-    }
-    if let Some(d) = std::env::var_os("XDG_CACHE_HOME").filter(|d| !d.is_empty()) {
-        return PathBuf::from(d).join("tclrl");
-    }
-    match std::env::var_os("HOME") {
-        Some(h) => PathBuf::from(h).join(".cache/tclrl"),
-        None => std::env::temp_dir().join("tclrl-cache"),
-    }
+    env_model::cache_dir()
 }
 
 /// Where FMUs are unpacked.

@@ -3,23 +3,17 @@
 //! Modelica source exported on demand and cached, or the native feeder).
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
-use agent::{EnvSpec, SimulatorFactory};
+use agent::EnvSpec;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use sha2::{Digest, Sha256};
-use simulator::{SimError, Simulator, VariableTable};
-use tcl_model::NativeFeeder;
+pub use env_model::Model;
 
 use crate::isolation::IsolationArgs;
 use crate::simulate::BackendKind;
 
 /// A commented environment file: `tclrl env template`.
 pub const TEMPLATE: &str = include_str!("env_template.toml");
-
-/// The built-in models an environment file can name with `simulator = ...`.
-pub const BUILT_IN: &[&str] = &["native-feeder"];
 
 #[derive(Subcommand)]
 pub enum EnvCommand {
@@ -36,74 +30,11 @@ pub struct CheckArgs {
     /// Check against this FMU instead of the file's model.
     #[arg(long)]
     pub fmu: Option<PathBuf>,
+    /// The FMU's interface, overriding the file's `interface`.
+    #[arg(long, value_enum)]
+    pub interface: Option<crate::InterfaceArg>,
     #[command(flatten)]
     pub isolation: IsolationArgs,
-}
-
-/// The model an environment file runs on. An FMU is known by its model
-/// description (read from the archive) until a factory opens it, in this
-/// process or, isolated, in worker processes.
-pub enum Model {
-    Native,
-    Fmu {
-        path: PathBuf,
-        md: Box<fmi2::ModelDescription>,
-        isolation: Option<fmu_worker::IsolationOptions>,
-    },
-}
-
-impl Model {
-    pub fn describe(&self) -> String {
-        match self {
-            Model::Native => "the native feeder (simulator = \"native-feeder\")".into(),
-            Model::Fmu {
-                path,
-                md,
-                isolation,
-            } => format!(
-                "{} ({}{})",
-                md.model_name,
-                path.display(),
-                if isolation.is_some() {
-                    ", isolated"
-                } else {
-                    ""
-                }
-            ),
-        }
-    }
-
-    /// What this model is, for a run's fingerprint.
-    pub fn identity(&self) -> Result<agent::SimulatorIdentity> {
-        match self {
-            Model::Native => Ok(crate::experiments::native_identity(agent::PAPER_TCLS)),
-            Model::Fmu { path, md, .. } => crate::experiments::fmu_identity(path, md),
-        }
-    }
-
-    pub fn variables(&self) -> VariableTable {
-        match self {
-            Model::Native => NativeFeeder::new(20).variables().clone(),
-            Model::Fmu { md, .. } => fmu_backend::variable_table(md),
-        }
-    }
-
-    /// One simulator per worker.
-    pub fn into_factory(self) -> Result<Box<SimulatorFactory>> {
-        Ok(match self {
-            Model::Native => Box::new(|| -> Result<Box<dyn Simulator>, SimError> {
-                Ok(Box::new(NativeFeeder::new(20)))
-            }),
-            Model::Fmu {
-                path,
-                md,
-                isolation: Some(options),
-            } => crate::isolation::isolated_factory(&path, *md, options),
-            Model::Fmu { path, .. } => {
-                crate::experiments::fmu_factory(crate::cache::open_fmu(&path)?)
-            }
-        })
-    }
 }
 
 /// Read and parse an environment file (unknown keys are errors).
@@ -115,29 +46,62 @@ pub fn load(path: &Path) -> Result<(String, EnvSpec)> {
     Ok((text, spec))
 }
 
-fn base_dir(env_path: &Path) -> PathBuf {
-    env_path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+/// This binary's size and modification time: a rebuilt exporter exports
+/// cached Modelica sources again.
+pub fn exporter_id() -> Vec<u8> {
+    let mut id = Vec::new();
+    if let Some(meta) = std::env::current_exe()
+        .ok()
+        .and_then(|p| std::fs::metadata(p).ok())
+    {
+        id.extend(meta.len().to_le_bytes());
+        if let Ok(m) = meta.modified() {
+            id.extend(format!("{m:?}").as_bytes());
+        }
+    }
+    id
 }
 
-/// The FMU at `path`, known by its model description (nothing of its code
-/// is loaded here).
-pub fn fmu_model(path: &Path, isolation: &IsolationArgs) -> Result<Model> {
-    let archive =
-        fmi2::FmuArchive::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let md = archive.model_description().clone();
-    Ok(Model::Fmu {
+/// The FMU at `path` through `interface`: in worker processes when
+/// `isolation` says so (its model description read from the archive,
+/// nothing of its code loaded here), else opened here through the unpack
+/// cache.
+pub fn fmu_model(
+    path: &Path,
+    interface: Option<agent::FmuInterface>,
+    isolation: &IsolationArgs,
+) -> Result<Model, env_model::ModelError> {
+    let open_err = |source| env_model::ModelError::Open {
         path: path.to_path_buf(),
-        isolation: isolation.decide(&md)?,
-        md: Box::new(md),
-    })
+        source: Box::new(source),
+    };
+    let archive = fmi2::FmuArchive::read(path).map_err(open_err)?;
+    let md = archive.model_description().clone();
+    match isolation
+        .decide(&md)
+        .map_err(|e| env_model::ModelError::Isolation(e.into()))?
+    {
+        Some(options) => Model::isolated_fmu(path, md, interface, options),
+        None => {
+            let fmu =
+                fmi2::Fmu::open_with(path, &crate::cache::open_options()).map_err(open_err)?;
+            Model::from_fmu(fmu, path, interface)
+        }
+    }
+}
+
+/// What `model` is, for a run's fingerprint.
+pub fn model_identity(model: &Model) -> Result<agent::SimulatorIdentity> {
+    match (model.fmu_path(), model.model_description()) {
+        (Some(path), Some(md)) => crate::experiments::fmu_identity(path, md),
+        _ => Ok(crate::experiments::native_identity(agent::PAPER_TCLS)),
+    }
 }
 
 /// The model of `spec` (read from `env_path`): `--fmu` first, then
 /// `--backend fmu` for the feeder's file (the project's feeder FMU), then
-/// the file's `fmu`, `modelica` or `simulator`.
+/// the file's `fmu`, `modelica` or `simulator`; FMUs isolated as
+/// `isolation` says.
 pub fn resolve_model(
     env_path: &Path,
     spec: &EnvSpec,
@@ -146,105 +110,29 @@ pub fn resolve_model(
     quiet: bool,
     isolation: &IsolationArgs,
 ) -> Result<Model> {
-    let open_fmu = |p: &Path| fmu_model(p, isolation);
-    if let Some(p) = fmu_override {
-        return open_fmu(p);
-    }
-    let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
-    match backend {
-        Some(BackendKind::Fmu) if native_feeder => {
-            return open_fmu(&crate::feeder::ensure_feeder_fmu(quiet)?)
-        }
-        Some(BackendKind::Native) if !native_feeder => bail!(
-            "{}: --backend native needs simulator = \"native-feeder\" (the only native model); \
-             drop --backend to run the file's model",
-            env_path.display()
-        ),
-        _ => {}
-    }
-    let dir = base_dir(env_path);
-    let sources = [
-        spec.fmu.is_some(),
-        spec.modelica.is_some(),
-        spec.simulator.is_some(),
-    ];
-    if sources.iter().filter(|&&s| s).count() > 1 {
-        bail!(
-            "{}: give one of `fmu`, `modelica` and `simulator` (or --fmu)",
-            env_path.display()
-        );
-    }
-    if let Some(fmu) = &spec.fmu {
-        return open_fmu(&dir.join(fmu));
-    }
-    if let Some(m) = &spec.modelica {
-        let path = cached_export(&dir.join(&m.file), &m.model, quiet)?;
-        return open_fmu(&path);
-    }
-    match spec.simulator.as_deref() {
-        Some("native-feeder") => Ok(Model::Native),
-        Some(other) => bail!(
-            "{}: simulator = \"{other}\" is not a built-in model{} (built in: {})",
-            env_path.display(),
-            did_you_mean::hint(other, BUILT_IN),
-            BUILT_IN.join(", ")
-        ),
-        None => bail!(
-            "{}: the file names no model: give `fmu = \"...\"`, `modelica = {{ file = ..., model = ... }}` \
-             or `simulator = \"native-feeder\"` (or pass --fmu)",
-            env_path.display()
-        ),
-    }
-}
-
-/// The FMU of `class` in `source`, exported on first use and again
-/// whenever the source or the exporter (this binary) changes: the cache key
-/// hashes the source text, the class name and the binary's size and
-/// modification time.
-pub fn cached_export(source: &Path, class: &str, quiet: bool) -> Result<PathBuf> {
-    let text = std::fs::read(source).with_context(|| format!("reading {}", source.display()))?;
-    let mut h = Sha256::new();
-    h.update(&text);
-    h.update(class.as_bytes());
-    if let Some(meta) = std::env::current_exe()
-        .ok()
-        .and_then(|p| std::fs::metadata(p).ok())
-    {
-        h.update(meta.len().to_le_bytes());
-        if let Ok(m) = meta.modified() {
-            h.update(format!("{m:?}").as_bytes());
-        }
-    }
-    h.update(env!("CARGO_PKG_VERSION").as_bytes());
-    let key: String = h.finalize()[..8]
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
-    let dir = crate::cache::cache_dir().join("fmus");
-    let safe: String = class
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect();
-    let path = dir.join(format!("{safe}-{key}.fmu"));
-    if path.is_file() {
-        return Ok(path);
-    }
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let tmp = dir.join(format!(".{safe}-{key}.{}.tmp.fmu", std::process::id()));
-    let started = Instant::now();
-    modelica_fmu::export(source, class, &tmp, &fmu_codegen::BuildOptions::default())
-        .with_context(|| format!("exporting {class} from {}", source.display()))?;
-    std::fs::rename(&tmp, &path)
-        .with_context(|| format!("moving the FMU to {}", path.display()))?;
-    if !quiet {
-        eprintln!(
-            "exported {class} from {} to {} in {:.2} s",
-            source.display(),
-            path.display(),
-            started.elapsed().as_secs_f64()
-        );
-    }
-    Ok(path)
+    let open_fmu = |p: &Path, interface| fmu_model(p, interface, isolation);
+    let feeder_fmu = || {
+        crate::feeder::ensure_feeder_fmu(quiet)
+            .map_err(|e| env_model::ModelError::FeederFmu(e.into()))
+    };
+    let label = env_path.display().to_string();
+    let id = exporter_id();
+    Ok(env_model::resolve(
+        spec,
+        &env_model::Resolve {
+            label: &label,
+            base_dir: &env_model::base_dir(env_path),
+            fmu_override,
+            backend: backend.map(|b| match b {
+                BackendKind::Native => env_model::Backend::Native,
+                BackendKind::Fmu => env_model::Backend::Fmu,
+            }),
+            feeder_fmu: &feeder_fmu,
+            exporter_id: &id,
+            quiet,
+            open_fmu: &open_fmu,
+        },
+    )?)
 }
 
 pub fn run(cmd: EnvCommand) -> Result<()> {
@@ -258,7 +146,13 @@ pub fn run(cmd: EnvCommand) -> Result<()> {
 }
 
 fn check(args: &CheckArgs) -> Result<()> {
-    let (_, spec) = load(&args.file)?;
+    let (_, mut spec) = load(&args.file)?;
+    if let Some(i) = args.interface {
+        spec.interface = Some(match i {
+            crate::InterfaceArg::Me => agent::FmuInterface::Me,
+            crate::InterfaceArg::Cs => agent::FmuInterface::Cs,
+        });
+    }
     let model = resolve_model(
         &args.file,
         &spec,
@@ -284,7 +178,7 @@ fn check(args: &CheckArgs) -> Result<()> {
     // Compile against a live instance: reports the reset strategy and
     // anything only an instance can tell.
     let describe = model.describe();
-    let factory = model.into_factory()?;
+    let factory = model.into_factory();
     let sim = factory().with_context(|| format!("instantiating {describe}"))?;
     let caps = sim.capabilities();
     let env = agent::Env::from_spec(sim, &spec)

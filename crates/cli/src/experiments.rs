@@ -7,7 +7,6 @@ use std::time::Duration;
 use agent::{Progress, RunContext, SimulatorFactory};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use fmu_backend::FmuSimulator;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{de::DeserializeOwned, Serialize};
 use sha2::Digest;
@@ -36,6 +35,11 @@ pub struct ExperimentArgs {
     /// Its [train], [sweep], [baseline] and [qlearning] tables hold the settings.
     #[arg(long, conflicts_with = "config")]
     pub env: Option<PathBuf>,
+    /// With --env: the FMU's interface, overriding the file's `interface`
+    /// (default: Co-Simulation when the FMU has it, else Model Exchange,
+    /// stepped by tclrl's integrator).
+    #[arg(long, value_enum, requires = "env")]
+    pub interface: Option<crate::InterfaceArg>,
     /// TOML file with the feeder run's settings (see --print-config for every field).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -219,19 +223,11 @@ pub fn feeder_model(
                 Some(p) => p.to_path_buf(),
                 None => crate::feeder::ensure_feeder_fmu(quiet)?,
             };
-            let model = crate::env_cmd::fmu_model(&path, isolation)?;
-            let identity = model.identity()?;
-            Ok((model.into_factory()?, identity))
+            let model = crate::env_cmd::fmu_model(&path, None, isolation)?;
+            let identity = crate::env_cmd::model_identity(&model)?;
+            Ok((model.into_factory(), identity))
         }
     }
-}
-
-/// Instances of one (shared, opened once) FMU.
-pub fn fmu_factory(fmu: fmi2::Fmu) -> Box<SimulatorFactory> {
-    let fmu = std::sync::Arc::new(fmu);
-    Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
-        Ok(Box::new(FmuSimulator::new(fmu.clone())?))
-    })
 }
 
 /// Config = defaults <- TOML file <- `--set` overrides <- `--seed`.
@@ -359,7 +355,13 @@ fn run_env_experiment<S>(
     report: impl FnOnce(&S) -> String,
 ) -> Result<()> {
     let (_, typed) = crate::env_cmd::load(env_path)?;
-    let spec: agent::EnvSpec = apply_overrides(toml::Value::try_from(typed)?, args)?;
+    let mut spec: agent::EnvSpec = apply_overrides(toml::Value::try_from(typed)?, args)?;
+    if let Some(i) = args.interface {
+        spec.interface = Some(match i {
+            crate::InterfaceArg::Me => agent::FmuInterface::Me,
+            crate::InterfaceArg::Cs => agent::FmuInterface::Cs,
+        });
+    }
     if args.print_config {
         print!("{}", toml::to_string(&spec)?);
         return Ok(());
@@ -389,8 +391,8 @@ fn run_env_experiment<S>(
         );
     }
     let described = model.describe();
-    let simulator = model.identity()?;
-    let factory = model.into_factory()?;
+    let simulator = crate::env_cmd::model_identity(&model)?;
+    let factory = model.into_factory();
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),

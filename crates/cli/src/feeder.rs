@@ -71,10 +71,6 @@ pub fn export(args: &ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// The feeder's Modelica source as built into this binary: what an
-/// installed `tclrl` exports when it runs outside the project.
-pub const EMBEDDED_FEEDER_SOURCE: &str = include_str!("../../../modelica/TCLGrid.mo");
-
 /// The project this run is in: the current directory or the nearest of its
 /// ancestors holding the feeder model (`modelica/TCLGrid.mo`). Never the
 /// directory the binary was built from: an installed binary run elsewhere
@@ -90,7 +86,7 @@ pub fn project_root() -> Option<PathBuf> {
 /// afresh from `modelica/TCLGrid.mo` when it is missing, older than the
 /// source or made by another exporter version. Outside: the user cache's
 /// export of the source built into this binary (see
-/// [`crate::env_cmd::cached_export`]), keyed by the source and the binary.
+/// [`env_model::embedded_feeder_fmu`]), keyed by the source and the binary.
 pub fn ensure_feeder_fmu(quiet: bool) -> Result<PathBuf> {
     let Some(root) = project_root() else {
         return cached_embedded_feeder(quiet);
@@ -132,16 +128,13 @@ fn generation_tool(fmu: &Path) -> Option<String> {
         .clone()
 }
 
-/// The embedded feeder source, written to the user cache (`feeder/`), and
-/// its FMU exported there once.
+/// The feeder source built into this binary, exported into the user cache
+/// once (the Python module's [`env_model::embedded_feeder_fmu`]).
 fn cached_embedded_feeder(quiet: bool) -> Result<PathBuf> {
-    let source = crate::cache::cache_dir().join("feeder").join("TCLGrid.mo");
-    let current = std::fs::read_to_string(&source).ok();
-    if current.as_deref() != Some(EMBEDDED_FEEDER_SOURCE) {
-        outfile::write_atomic(&source, EMBEDDED_FEEDER_SOURCE.as_bytes())
-            .with_context(|| format!("writing {}", source.display()))?;
-    }
-    crate::env_cmd::cached_export(&source, FEEDER_CLASS, quiet)
+    Ok(env_model::embedded_feeder_fmu(
+        &crate::env_cmd::exporter_id(),
+        quiet,
+    )?)
 }
 
 fn modified(path: &Path) -> Option<std::time::SystemTime> {

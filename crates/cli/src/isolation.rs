@@ -2,14 +2,11 @@
 //! worker process of its own (the `fmu-worker` crate) and the factories of
 //! isolated simulators.
 
-use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use agent::SimulatorFactory;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use fmu_worker::{IsolatedSimulator, IsolationOptions, WorkerCommand};
-use simulator::{SimError, Simulator};
+use fmu_worker::{IsolationOptions, WorkerCommand};
 
 /// The hidden subcommand with which `tclrl` serves as its own worker.
 pub const WORKER_SUBCOMMAND: &str = "__fmu-worker";
@@ -65,22 +62,4 @@ impl IsolationArgs {
             forward_output: true,
         }))
     }
-}
-
-/// One isolated instance of the FMU at `path` per worker thread.
-pub fn isolated_factory(
-    path: &Path,
-    md: fmi2::ModelDescription,
-    options: IsolationOptions,
-) -> Box<SimulatorFactory> {
-    let path: PathBuf = path.to_path_buf();
-    Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
-        IsolatedSimulator::spawn(&path, &md, &options)
-            .map(|s| Box::new(s) as Box<dyn Simulator>)
-            .map_err(|e| SimError::Simulation {
-                time: 0.0,
-                message: e.to_string(),
-                source: Some(Box::new(e)),
-            })
-    })
 }

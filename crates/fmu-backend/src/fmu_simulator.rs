@@ -1,10 +1,14 @@
-//! [`simulator::Simulator`] over any FMI 2.0 co-simulation FMU, through the
-//! `fmi2` importer: the variables are the model description's, looked up by
-//! name once and driven by value reference.
+//! [`simulator::Simulator`] over any FMI 2.0 FMU, through the `fmi2`
+//! importer: the variables are the model description's, looked up by name
+//! once and driven by value reference. Either interface: a Co-Simulation
+//! instance, or a Model Exchange instance stepped by `me-driver`'s
+//! integrator ([`FmuSimulator::with_interface`]); the environment sees no
+//! difference.
 
 use std::sync::Arc;
 
-use fmi2::{CoSimulationInstance, Fmi2Error, FmuState, VariableType};
+use fmi2::{Fmi2Error, Interface, Stepper, VariableType};
+use me_driver::{AnyInstance, AnyState, DriverOptions};
 use simulator::{
     Capabilities, Causality, SimError, Simulator, StepOutcome, VarId, VarType, Variability,
     Variable, VariableTable,
@@ -41,12 +45,14 @@ pub struct FmuSimulator {
     fmu: Arc<fmi2::Fmu>,
     hook: Option<CallHook>,
     messages: Option<fmi2::MessageHandler>,
-    instance: Option<CoSimulationInstance>,
+    interface: Interface,
+    driver: DriverOptions,
+    instance: Option<AnyInstance>,
     vars: VariableTable,
     /// (family, value reference) of every variable, by [`VarId`].
     refs: Vec<(Family, u32)>,
     caps: Capabilities,
-    snapshot: Option<FmuState>,
+    snapshot: Option<AnyState>,
     time: f64,
     /// Communication points of a run of equal steps are `grid_start + n * grid_step`
     /// (as fmpy computes them), not a running sum that drifts.
@@ -117,15 +123,58 @@ pub fn variable_table(md: &fmi2::ModelDescription) -> VariableTable {
     )
 }
 
-/// What the FMU declares about resetting and instantiation.
+/// What the FMU declares about resetting and instantiation (for its
+/// default interface: Co-Simulation when it has it).
 pub fn capabilities(md: &fmi2::ModelDescription) -> Capabilities {
-    let cs = md.co_simulation.as_ref();
+    capabilities_of(
+        md,
+        fmi2::default_interface(md).unwrap_or(Interface::CoSimulation),
+    )
+}
+
+/// What the FMU declares about resetting and instantiation for `interface`
+/// (the two elements carry their own flags).
+pub fn capabilities_of(md: &fmi2::ModelDescription, interface: Interface) -> Capabilities {
+    let (state, once) = match interface {
+        Interface::CoSimulation => md.co_simulation.as_ref().map_or((false, false), |c| {
+            (
+                c.can_get_and_set_fmu_state,
+                c.can_be_instantiated_only_once_per_process,
+            )
+        }),
+        Interface::ModelExchange => md.model_exchange.as_ref().map_or((false, false), |m| {
+            (
+                m.can_get_and_set_fmu_state,
+                m.can_be_instantiated_only_once_per_process,
+            )
+        }),
+    };
     Capabilities {
-        snapshot: cs.is_some_and(|c| c.can_get_and_set_fmu_state),
+        snapshot: state,
         // fmi2Reset is mandatory in FMI 2.0.
         reset: true,
-        one_instance_per_process: cs.is_some_and(|c| c.can_be_instantiated_only_once_per_process),
+        one_instance_per_process: once,
     }
+}
+
+/// An instance of `fmu` for `interface`.
+fn instantiate(
+    fmu: &fmi2::Fmu,
+    interface: Interface,
+    driver: &DriverOptions,
+    messages: Option<fmi2::MessageHandler>,
+) -> Result<AnyInstance, SimError> {
+    AnyInstance::instantiate(
+        fmu,
+        Some(interface),
+        INSTANCE_NAME,
+        fmi2::InstanceOptions {
+            message_handler: messages,
+            ..fmi2::InstanceOptions::default()
+        },
+        driver.clone(),
+    )
+    .map_err(|e| fmi_err(0.0, e))
 }
 
 impl FmuSimulator {
@@ -134,9 +183,10 @@ impl FmuSimulator {
         (self.grid_start, self.grid_step, self.grid_n) = (self.time, f64::NAN, 0);
     }
 
-    /// Instantiate `fmu` (not yet initialised).
+    /// Instantiate `fmu` (not yet initialised) through its default
+    /// interface: Co-Simulation when it has it, else Model Exchange.
     pub fn new(fmu: Arc<fmi2::Fmu>) -> Result<Self, SimError> {
-        Self::with_hooks(fmu, SimulatorHooks::default())
+        Self::with_interface(fmu, None, DriverOptions::default())
     }
 
     /// Tell the hook about the FMI call about to be made.
@@ -147,24 +197,57 @@ impl FmuSimulator {
         }
     }
 
-    fn instantiate(&mut self) -> Result<CoSimulationInstance, SimError> {
+    /// A new instance of the FMU through this simulator's interface.
+    fn instantiate(&mut self) -> Result<AnyInstance, SimError> {
         self.enter("fmi2Instantiate");
-        self.fmu
-            .instantiate_with(
-                INSTANCE_NAME,
-                fmi2::InstanceOptions {
-                    message_handler: self.messages.clone(),
-                    ..fmi2::InstanceOptions::default()
-                },
-            )
-            .map_err(|e| fmi_err(0.0, e))
+        instantiate(
+            &self.fmu,
+            self.interface,
+            &self.driver,
+            self.messages.clone(),
+        )
     }
 
-    /// Instantiate `fmu` with `hooks` (not yet initialised).
+    /// Instantiate `fmu` with `hooks` (not yet initialised) through its
+    /// default interface.
     pub fn with_hooks(fmu: Arc<fmi2::Fmu>, hooks: SimulatorHooks) -> Result<Self, SimError> {
+        Self::with_interface_and_hooks(fmu, None, DriverOptions::default(), hooks)
+    }
+
+    /// Instantiate `fmu` through `interface` (`None`: the default one);
+    /// `driver` says how a Model Exchange instance is integrated (without a
+    /// relative tolerance: the FMU's `DefaultExperiment` tolerance, as
+    /// `tclrl fmu simulate` does, else the driver's default).
+    pub fn with_interface(
+        fmu: Arc<fmi2::Fmu>,
+        interface: Option<Interface>,
+        driver: DriverOptions,
+    ) -> Result<Self, SimError> {
+        Self::with_interface_and_hooks(fmu, interface, driver, SimulatorHooks::default())
+    }
+
+    /// [`Self::with_interface`] with `hooks`.
+    pub fn with_interface_and_hooks(
+        fmu: Arc<fmi2::Fmu>,
+        interface: Option<Interface>,
+        mut driver: DriverOptions,
+        hooks: SimulatorHooks,
+    ) -> Result<Self, SimError> {
         let md = fmu.model_description();
+        let interface = match interface {
+            Some(i) => i,
+            None => {
+                fmi2::default_interface(md).ok_or_else(|| fmi_err(0.0, Fmi2Error::NoInterface))?
+            }
+        };
+        if driver.relative_tolerance.is_none() {
+            driver.relative_tolerance = md
+                .default_experiment
+                .and_then(|d| d.tolerance)
+                .filter(|t| t.is_finite() && *t > 0.0);
+        }
         let vars = variable_table(md);
-        let caps = capabilities(md);
+        let caps = capabilities_of(md, interface);
         let refs = md
             .model_variables
             .iter()
@@ -182,6 +265,8 @@ impl FmuSimulator {
             fmu,
             hook: hooks.call,
             messages: hooks.messages,
+            interface,
+            driver,
             instance: None,
             vars,
             refs,
@@ -198,14 +283,19 @@ impl FmuSimulator {
         Ok(sim)
     }
 
+    /// The interface the FMU is driven through.
+    pub fn interface(&self) -> Interface {
+        self.interface
+    }
+
     /// The underlying instance (for anything the interface does not cover).
-    pub fn instance_mut(&mut self) -> Result<&mut CoSimulationInstance, SimError> {
+    pub fn instance_mut(&mut self) -> Result<&mut AnyInstance, SimError> {
         self.instance.as_mut().ok_or_else(|| {
             SimError::Other("the FMU instance was freed by a failed re-instantiation".into())
         })
     }
 
-    fn inst(&mut self) -> Result<&mut CoSimulationInstance, SimError> {
+    fn inst(&mut self) -> Result<&mut AnyInstance, SimError> {
         self.instance_mut()
     }
 
@@ -410,11 +500,11 @@ impl Simulator for FmuSimulator {
         let time = self.time;
         self.enter("fmi2GetFMUstate");
         let inst = self.inst()?;
-        let state = inst.get_fmu_state().map_err(|e| fmi_err(time, e))?;
+        let state = inst.get_state().map_err(|e| fmi_err(time, e))?;
         if let Some(old) = self.snapshot.replace(state) {
             self.enter("fmi2FreeFMUstate");
             let inst = self.inst()?;
-            inst.free_fmu_state(old).map_err(|e| fmi_err(time, e))?;
+            inst.free_state(old).map_err(|e| fmi_err(time, e))?;
         }
         Ok(())
     }
@@ -427,7 +517,7 @@ impl Simulator for FmuSimulator {
             .ok_or_else(|| SimError::Other("restore_snapshot before save_snapshot".into()))?;
         self.enter("fmi2SetFMUstate");
         let inst = self.inst()?;
-        let r = inst.set_fmu_state(&state);
+        let r = inst.set_state(&state);
         let t = inst.time();
         self.snapshot = Some(state);
         r.map_err(|e| fmi_err(time, e))?;

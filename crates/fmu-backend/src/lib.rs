@@ -18,7 +18,7 @@ use fmi2::{CoSimulationInstance, Fmi2Error, Fmu};
 use tcl_model::{stochastic_u, Backend, BackendError, Outputs, SwitchEvent};
 
 pub use crate::fmu_simulator::{
-    capabilities, variable_table, CallHook, FmuSimulator, SimulatorHooks,
+    capabilities, capabilities_of, variable_table, CallHook, FmuSimulator, SimulatorHooks,
 };
 
 /// Log category under which the exporter's FMUs report discrete changes, in

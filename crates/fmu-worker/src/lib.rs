@@ -30,6 +30,7 @@ mod simulate;
 
 pub use error::{Death, WorkerError};
 pub use launch::{IsolationOptions, WorkerCommand, KEPT_LINES};
+pub use protocol::Drive;
 pub use proxy::IsolatedSimulator;
 pub use serve::worker_main;
 pub use simulate::simulate_isolated;

@@ -48,6 +48,55 @@ impl Op {
     }
 }
 
+/// How the worker drives the FMU: its interface and, for Model Exchange,
+/// the integrator ([`me_driver::DriverOptions`] as data).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Drive {
+    /// `Some(true)`: Model Exchange, `Some(false)`: Co-Simulation, `None`:
+    /// the FMU's default.
+    pub model_exchange: Option<bool>,
+    /// The integration method's name (`bdf`, `tsit45`); empty: the default.
+    pub method: String,
+    pub relative_tolerance: Option<f64>,
+    pub absolute_tolerance: Option<f64>,
+}
+
+impl Drive {
+    /// `interface` (`None`: the FMU's default) integrated with `driver`.
+    pub fn new(interface: Option<fmi2::Interface>, driver: &me_driver::DriverOptions) -> Drive {
+        Drive {
+            model_exchange: interface.map(|i| i == fmi2::Interface::ModelExchange),
+            method: driver.method.name().to_string(),
+            relative_tolerance: driver.relative_tolerance,
+            absolute_tolerance: driver.absolute_tolerance,
+        }
+    }
+
+    /// The interface asked for.
+    pub fn interface(&self) -> Option<fmi2::Interface> {
+        self.model_exchange.map(|me| {
+            if me {
+                fmi2::Interface::ModelExchange
+            } else {
+                fmi2::Interface::CoSimulation
+            }
+        })
+    }
+
+    /// The integrator's options.
+    pub fn driver(&self) -> Result<me_driver::DriverOptions, String> {
+        let mut d = me_driver::DriverOptions {
+            relative_tolerance: self.relative_tolerance,
+            absolute_tolerance: self.absolute_tolerance,
+            ..me_driver::DriverOptions::default()
+        };
+        if !self.method.is_empty() {
+            d.method = self.method.parse()?;
+        }
+        Ok(d)
+    }
+}
+
 /// Options of an isolated `fmu simulate` (those of
 /// [`fmi2::SimulationOptions`] that are data; the input file is read by the
 /// worker).
@@ -68,6 +117,8 @@ pub struct SimulateRequest {
     pub instance_name: Option<String>,
     /// Send every FMI call's trace line (`--fmi-logging`).
     pub trace_calls: bool,
+    /// The interface and integrator.
+    pub drive: Drive,
 }
 
 /// Parent to worker.
@@ -77,6 +128,7 @@ pub enum Request {
     Open {
         fmu: PathBuf,
         unpack_cache: Option<PathBuf>,
+        drive: Drive,
     },
     /// `ops` in order, then read `get` (if any) into the reply.
     Batch { ops: Vec<Op>, get: Option<Vec<u32>> },

@@ -15,7 +15,7 @@ use simulator::{Capabilities, SimError, Simulator, StepOutcome, VarId, VariableT
 
 use crate::error::WorkerError;
 use crate::launch::{Connection, IsolationOptions};
-use crate::protocol::{Op, Reply, Request};
+use crate::protocol::{Drive, Op, Reply, Request};
 
 /// An FMU instance in a worker process, as a [`Simulator`] (see the
 /// module docs). Dropping it ends the worker.
@@ -52,11 +52,27 @@ impl IsolatedSimulator {
         md: &fmi2::ModelDescription,
         options: &IsolationOptions,
     ) -> Result<IsolatedSimulator, WorkerError> {
+        Self::spawn_with(fmu, md, options, Drive::default())
+    }
+
+    /// [`Self::spawn`], the worker driving the FMU as `drive` says (its
+    /// interface and, for Model Exchange, the integrator).
+    pub fn spawn_with(
+        fmu: &Path,
+        md: &fmi2::ModelDescription,
+        options: &IsolationOptions,
+        drive: Drive,
+    ) -> Result<IsolatedSimulator, WorkerError> {
         let label = format!("{} ({})", md.model_name, fmu.display());
+        let interface = drive
+            .interface()
+            .or_else(|| fmi2::default_interface(md))
+            .unwrap_or(fmi2::Interface::CoSimulation);
         let mut conn = Connection::spawn(options, label)?;
         conn.send(&Request::Open {
             fmu: fmu.to_path_buf(),
             unpack_cache: options.unpack_cache.clone(),
+            drive,
         })?;
         match conn.recv()? {
             Reply::Opened => {}
@@ -68,7 +84,7 @@ impl IsolatedSimulator {
                 })
             }
         }
-        let caps = fmu_backend::capabilities(md);
+        let caps = fmu_backend::capabilities_of(md, interface);
         Ok(IsolatedSimulator {
             conn,
             model_name: md.model_name.clone(),

@@ -22,7 +22,7 @@ use fmu_backend::{FmuSimulator, SimulatorHooks};
 use simulator::{SimError, Simulator, StepOutcome, VarId};
 
 use crate::launch::{write_black_box, BLACK_BOX_LEN};
-use crate::protocol::{self, Op, Reply, Request, SimulateRequest, WireValue};
+use crate::protocol::{self, Drive, Op, Reply, Request, SimulateRequest, WireValue};
 
 /// The parent's end of the socket, shared by the main loop, the FMU's log
 /// messages and (in `fmu simulate`) the call trace.
@@ -97,9 +97,19 @@ fn serve(socket: &Path) -> Result<(), String> {
         protocol::recv(&mut reader, &mut rbuf).map_err(|e| format!("reading the request: {e}"))?;
     match first {
         None => Ok(()),
-        Some(Request::Open { fmu, unpack_cache }) => {
-            serve_simulator(&fmu, unpack_cache, &mut reader, &sink, black_box, &mut rbuf)
-        }
+        Some(Request::Open {
+            fmu,
+            unpack_cache,
+            drive,
+        }) => serve_simulator(
+            &fmu,
+            unpack_cache,
+            &drive,
+            &mut reader,
+            &sink,
+            black_box,
+            &mut rbuf,
+        ),
         Some(Request::Simulate {
             fmu,
             unpack_cache,
@@ -151,6 +161,7 @@ fn fail_open(sink: &SharedSink, message: String) -> Result<(), String> {
 fn serve_simulator(
     path: &Path,
     unpack_cache: Option<PathBuf>,
+    drive: &Drive,
     reader: &mut BufReader<UnixStream>,
     sink: &SharedSink,
     black_box: File,
@@ -167,7 +178,16 @@ fn serve_simulator(
         })),
         messages: Some(message_handler(sink)),
     };
-    let mut sim = match FmuSimulator::with_hooks(Arc::new(fmu), hooks) {
+    let driver = match drive.driver() {
+        Ok(d) => d,
+        Err(m) => return fail_open(sink, m),
+    };
+    let mut sim = match FmuSimulator::with_interface_and_hooks(
+        Arc::new(fmu),
+        drive.interface(),
+        driver,
+        hooks,
+    ) {
         Ok(s) => s,
         Err(e) => return fail_open(sink, e.to_string()),
     };
@@ -356,6 +376,7 @@ fn simulation_options(
         }
     });
     Ok(SimulationOptions {
+        interface: o.drive.interface(),
         start_time: o.start_time,
         stop_time: o.stop_time,
         step_size: o.step_size,
@@ -402,6 +423,10 @@ fn serve_simulation(
         Ok(f) => f,
         Err(m) => return fail_open(sink, m),
     };
+    let driver = match request.drive.driver() {
+        Ok(d) => d,
+        Err(m) => return fail_open(sink, m),
+    };
     let options = match simulation_options(request, sink, black_box) {
         Ok(o) => o,
         Err(m) => return fail_open(sink, m),
@@ -411,7 +436,7 @@ fn serve_simulation(
         columns: Vec::new(),
         values: Vec::new(),
     };
-    let result = fmi2::simulate_streaming(&fmu, options, &mut rows);
+    let result = me_driver::simulate_streaming(&fmu, options, driver, &mut rows);
     drop(fmu);
     let reply = match result {
         Ok(summary) => Reply::Finished {
