@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 pub use env_model::Model;
 
+use crate::isolation::IsolationArgs;
 use crate::simulate::BackendKind;
 
 /// A commented environment file: `tclrl env template`.
@@ -32,6 +33,8 @@ pub struct CheckArgs {
     /// The FMU's interface, overriding the file's `interface`.
     #[arg(long, value_enum)]
     pub interface: Option<crate::InterfaceArg>,
+    #[command(flatten)]
+    pub isolation: IsolationArgs,
 }
 
 /// Read and parse an environment file (unknown keys are errors).
@@ -45,7 +48,7 @@ pub fn load(path: &Path) -> Result<(String, EnvSpec)> {
 
 /// This binary's size and modification time: a rebuilt exporter exports
 /// cached Modelica sources again.
-fn exporter_id() -> Vec<u8> {
+pub fn exporter_id() -> Vec<u8> {
     let mut id = Vec::new();
     if let Some(meta) = std::env::current_exe()
         .ok()
@@ -59,16 +62,55 @@ fn exporter_id() -> Vec<u8> {
     id
 }
 
+/// The FMU at `path` through `interface`: in worker processes when
+/// `isolation` says so (its model description read from the archive,
+/// nothing of its code loaded here), else opened here through the unpack
+/// cache.
+pub fn fmu_model(
+    path: &Path,
+    interface: Option<agent::FmuInterface>,
+    isolation: &IsolationArgs,
+) -> Result<Model, env_model::ModelError> {
+    let open_err = |source| env_model::ModelError::Open {
+        path: path.to_path_buf(),
+        source: Box::new(source),
+    };
+    let archive = fmi2::FmuArchive::read(path).map_err(open_err)?;
+    let md = archive.model_description().clone();
+    match isolation
+        .decide(&md)
+        .map_err(|e| env_model::ModelError::Isolation(e.into()))?
+    {
+        Some(options) => Model::isolated_fmu(path, md, interface, options),
+        None => {
+            let fmu =
+                fmi2::Fmu::open_with(path, &crate::cache::open_options()).map_err(open_err)?;
+            Model::from_fmu(fmu, path, interface)
+        }
+    }
+}
+
+/// What `model` is, for a run's fingerprint.
+pub fn model_identity(model: &Model) -> Result<agent::SimulatorIdentity> {
+    match (model.fmu_path(), model.model_description()) {
+        (Some(path), Some(md)) => crate::experiments::fmu_identity(path, md),
+        _ => Ok(crate::experiments::native_identity(agent::PAPER_TCLS)),
+    }
+}
+
 /// The model of `spec` (read from `env_path`): `--fmu` first, then
 /// `--backend fmu` for the feeder's file (the project's feeder FMU), then
-/// the file's `fmu`, `modelica` or `simulator`.
+/// the file's `fmu`, `modelica` or `simulator`; FMUs isolated as
+/// `isolation` says.
 pub fn resolve_model(
     env_path: &Path,
     spec: &EnvSpec,
     fmu_override: Option<&Path>,
     backend: Option<BackendKind>,
     quiet: bool,
+    isolation: &IsolationArgs,
 ) -> Result<Model> {
+    let open_fmu = |p: &Path, interface| fmu_model(p, interface, isolation);
     let feeder_fmu = || {
         crate::feeder::ensure_feeder_fmu(quiet)
             .map_err(|e| env_model::ModelError::FeederFmu(e.into()))
@@ -88,6 +130,7 @@ pub fn resolve_model(
             feeder_fmu: &feeder_fmu,
             exporter_id: &id,
             quiet,
+            open_fmu: &open_fmu,
         },
     )?)
 }
@@ -110,7 +153,14 @@ fn check(args: &CheckArgs) -> Result<()> {
             crate::InterfaceArg::Cs => agent::FmuInterface::Cs,
         });
     }
-    let model = resolve_model(&args.file, &spec, args.fmu.as_deref(), None, false)?;
+    let model = resolve_model(
+        &args.file,
+        &spec,
+        args.fmu.as_deref(),
+        None,
+        false,
+        &args.isolation,
+    )?;
     let vars = model.variables();
     let problems = agent::check::check(&spec, &vars);
     if !problems.is_empty() {

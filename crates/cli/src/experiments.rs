@@ -4,16 +4,16 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use agent::{NoProgress, Progress, RunContext, SimulatorFactory};
+use agent::{Progress, RunContext, SimulatorFactory};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use fmu_backend::FmuSimulator;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{de::DeserializeOwned, Serialize};
+use sha2::Digest;
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
 
-use crate::simulate::{open_fmu, BackendKind};
+use crate::simulate::BackendKind;
 
 #[derive(Args)]
 pub struct ExperimentArgs {
@@ -52,9 +52,17 @@ pub struct ExperimentArgs {
     /// Output directory (default: results/<command>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Skip the repeats already finished in --out.
-    #[arg(long)]
+    /// Continue the run found in --out: every episode it finished is
+    /// reused (only if it is the very same run: configuration, seeds,
+    /// model and tclrl version; otherwise the differences are shown).
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Replace what --out holds (another run, or files not made by tclrl).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Run even when the run's size (steps, memory) looks absurd.
+    #[arg(long)]
+    pub force: bool,
     /// Any config field, as a dotted key and a TOML value:
     /// --set env.dt=5 --set env.init='"deterministic"' --set repeats=2
     #[arg(long = "set", value_parser = crate::parse_assignment)]
@@ -65,6 +73,8 @@ pub struct ExperimentArgs {
     /// No progress bars or summary on stdout.
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub isolation: crate::isolation::IsolationArgs,
 }
 
 #[derive(Args)]
@@ -83,11 +93,65 @@ pub struct ReproduceArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Reuse finished training repeats in --out.
-    #[arg(long)]
+    /// Continue the reproduction found in --out, reusing every finished
+    /// episode (only of the very same reproduction).
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Replace what --out holds (another reproduction, or other files).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Run even when an experiment's size looks absurd.
+    #[arg(long)]
+    pub force: bool,
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub isolation: crate::isolation::IsolationArgs,
+}
+
+/// The run-directory mode of `--resume` / `--overwrite`.
+fn mode(resume: bool, overwrite: bool) -> agent::Mode {
+    match (resume, overwrite) {
+        (true, _) => agent::Mode::Resume,
+        (_, true) => agent::Mode::Overwrite,
+        _ => agent::Mode::Fresh,
+    }
+}
+
+/// The native feeder's identity in a run's fingerprint (the model is this
+/// workspace's `tcl-model`, of the workspace's version).
+pub fn native_identity(n_tcl: usize) -> agent::SimulatorIdentity {
+    agent::SimulatorIdentity::new("native-feeder")
+        .with("crate", "tcl-model")
+        .with("version", env!("CARGO_PKG_VERSION"))
+        .with("tcls", n_tcl.to_string())
+}
+
+/// An FMU's identity in a run's fingerprint: its GUID, its model and the
+/// SHA-256 of the file.
+pub fn fmu_identity(path: &Path, md: &fmi2::ModelDescription) -> Result<agent::SimulatorIdentity> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let digest: String = sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    Ok(agent::SimulatorIdentity::new("fmu")
+        .with("guid", md.guid.clone())
+        .with("model", md.model_name.clone())
+        .with("sha256", digest))
+}
+
+/// Prints notes (what a resume reuses, a clamped thread count) when the
+/// progress bars are off.
+struct Quiet;
+
+impl Progress for Quiet {
+    fn start(&self, _label: &str, _total: u64) {}
+    fn inc(&self, _n: u64) {}
+    fn finish(&self) {}
+    fn note(&self, message: &str) {
+        eprintln!("note: {message}");
+    }
 }
 
 /// Progress bars with episodes/s and ETA.
@@ -129,38 +193,41 @@ impl Progress for Bars {
             bar.finish_and_clear();
         }
     }
-}
-
-/// One backend instance per worker: the native model, or an instance of the
-/// (shared, opened once) FMU.
-/// The native feeder has `n_tcl` TCLs.
-pub fn factory(kind: BackendKind, fmu: Option<fmi2::Fmu>, n_tcl: usize) -> Box<SimulatorFactory> {
-    match (kind, fmu) {
-        (BackendKind::Fmu, Some(fmu)) => fmu_factory(fmu),
-        _ => Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
-            Ok(Box::new(NativeFeeder::new(n_tcl)))
-        }),
+    fn note(&self, message: &str) {
+        match self.bar.lock().expect("progress lock").as_ref() {
+            Some(bar) => bar.suspend(|| eprintln!("note: {message}")),
+            None => eprintln!("note: {message}"),
+        }
     }
 }
 
-/// Instances of one (shared, opened once) FMU.
-pub fn fmu_factory(fmu: fmi2::Fmu) -> Box<SimulatorFactory> {
-    fmu_factory_with(fmu, None)
-}
-
-/// Instances of one FMU through `interface` (`None`: its default one).
-pub fn fmu_factory_with(
-    fmu: fmi2::Fmu,
-    interface: Option<fmi2::Interface>,
-) -> Box<SimulatorFactory> {
-    let fmu = std::sync::Arc::new(fmu);
-    Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
-        Ok(Box::new(FmuSimulator::with_interface(
-            fmu.clone(),
-            interface,
-            me_driver::DriverOptions::default(),
-        )?))
-    })
+/// The feeder's simulator on `kind` (one instance per worker: the native
+/// model with `n_tcl` TCLs, or an instance of the FMU, opened once, in
+/// process or isolated) and its identity.
+pub fn feeder_model(
+    kind: BackendKind,
+    fmu_path: Option<&Path>,
+    n_tcl: usize,
+    quiet: bool,
+    isolation: &crate::isolation::IsolationArgs,
+) -> Result<(Box<SimulatorFactory>, agent::SimulatorIdentity)> {
+    match kind {
+        BackendKind::Native => Ok((
+            Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
+                Ok(Box::new(NativeFeeder::new(n_tcl)))
+            }),
+            native_identity(n_tcl),
+        )),
+        BackendKind::Fmu => {
+            let path = match fmu_path {
+                Some(p) => p.to_path_buf(),
+                None => crate::feeder::ensure_feeder_fmu(quiet)?,
+            };
+            let model = crate::env_cmd::fmu_model(&path, None, isolation)?;
+            let identity = crate::env_cmd::model_identity(&model)?;
+            Ok((model.into_factory(), identity))
+        }
+    }
 }
 
 /// Config = defaults <- TOML file <- `--set` overrides <- `--seed`.
@@ -249,15 +316,22 @@ where
     if args.tcls.is_some() && backend == BackendKind::Fmu {
         bail!("--tcls is for the native backend; the FMU backend takes its number of TCLs from the FMU (export one with --param n=...)");
     }
-    let fmu = open_fmu(backend, args.fmu.as_deref(), args.quiet)?;
-    let factory = factory(backend, fmu, args.tcls.map_or(20, |n| n as usize));
+    let (factory, simulator) = feeder_model(
+        backend,
+        args.fmu.as_deref(),
+        args.tcls.map_or(20, |n| n as usize),
+        args.quiet,
+        &args.isolation,
+    )?;
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
+        simulator,
         threads: args.threads,
         out_dir: Some(&out),
-        resume: args.resume,
-        progress: if args.quiet { &NoProgress } else { &bars },
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        progress: if args.quiet { &Quiet } else { &bars },
     };
     let summary = run(&cfg, &ctx).with_context(|| format!("{name} on the {backend} backend"))?;
     if !args.quiet {
@@ -302,6 +376,7 @@ fn run_env_experiment<S>(
         args.fmu.as_deref(),
         args.backend,
         args.quiet,
+        &args.isolation,
     )?;
     let vars = model.variables();
     let problems = agent::check::check(&spec, &vars);
@@ -316,14 +391,17 @@ fn run_env_experiment<S>(
         );
     }
     let described = model.describe();
+    let simulator = crate::env_cmd::model_identity(&model)?;
     let factory = model.into_factory();
     let bars = Bars::new();
     let ctx = RunContext {
         factory: factory.as_ref(),
+        simulator,
         threads: args.threads,
         out_dir: Some(&out),
-        resume: args.resume,
-        progress: if args.quiet { &NoProgress } else { &bars },
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        progress: if args.quiet { &Quiet } else { &bars },
     };
     let summary = run(&spec, &ctx)
         .with_context(|| format!("{name} of {} on {described}", env_path.display()))?;
@@ -452,8 +530,13 @@ fn length_report(s: &agent::TrainSummary) -> Option<String> {
 }
 
 pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
-    let fmu = open_fmu(args.backend, args.fmu.as_deref(), args.quiet)?;
-    let factory = factory(args.backend, fmu, agent::PAPER_TCLS);
+    let (factory, simulator) = feeder_model(
+        args.backend,
+        args.fmu.as_deref(),
+        agent::PAPER_TCLS,
+        args.quiet,
+        &args.isolation,
+    )?;
     let bars = Bars::new();
     let opts = paper::ReproduceOptions {
         quick: args.quick,
@@ -461,9 +544,11 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         threads: args.threads,
         out_dir: args.out.clone(),
         backend: args.backend.to_string(),
-        resume: args.resume,
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        simulator,
     };
-    let progress: &dyn Progress = if args.quiet { &NoProgress } else { &bars };
+    let progress: &dyn Progress = if args.quiet { &Quiet } else { &bars };
     let summary = paper::reproduce(&opts, factory.as_ref(), progress)
         .with_context(|| format!("reproducing the paper on the {} backend", args.backend))?;
     if !args.quiet {

@@ -20,10 +20,10 @@ pub const FEEDER_CLASS: &str = "TCLGrid.Feeder";
 /// Where exported models are cached: `$TCLRL_CACHE_DIR`, else
 /// `$XDG_CACHE_HOME/tclrl`, else `~/.cache/tclrl`.
 pub fn cache_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("TCLRL_CACHE_DIR") {
+    if let Some(d) = std::env::var_os("TCLRL_CACHE_DIR").filter(|d| !d.is_empty()) {
         return PathBuf::from(d);
     }
-    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME").filter(|d| !d.is_empty()) {
         return PathBuf::from(d).join("tclrl");
     }
     match std::env::var_os("HOME") {

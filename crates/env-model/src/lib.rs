@@ -77,6 +77,9 @@ pub enum ModelError {
     /// The caller's way of finding the feeder FMU failed.
     #[error(transparent)]
     FeederFmu(Box<dyn std::error::Error + Send + Sync>),
+    /// The front end could not decide or set up how to isolate the FMU.
+    #[error(transparent)]
+    Isolation(Box<dyn std::error::Error + Send + Sync>),
 }
 
 /// Which feeder model `--backend` (or the Python `backend=`) asks for.
@@ -97,6 +100,43 @@ pub enum Model {
         /// `None`: the FMU's default interface.
         interface: Option<fmi2::Interface>,
     },
+    /// An FMU whose code runs only in worker processes (crash isolation):
+    /// known here by its model description alone, nothing of it loaded.
+    Isolated {
+        path: PathBuf,
+        md: Box<fmi2::ModelDescription>,
+        /// `None`: the FMU's default interface.
+        interface: Option<fmi2::Interface>,
+        isolation: fmu_worker::IsolationOptions,
+    },
+}
+
+/// The interface an environment file asks for, in fmi2's terms.
+pub fn fmi_interface(i: agent::FmuInterface) -> fmi2::Interface {
+    match i {
+        agent::FmuInterface::Cs => fmi2::Interface::CoSimulation,
+        agent::FmuInterface::Me => fmi2::Interface::ModelExchange,
+    }
+}
+
+/// `interface` is one of `has` (the FMU at `path`'s), or the error naming both.
+fn check_interface(
+    path: &Path,
+    interface: Option<fmi2::Interface>,
+    has: &[fmi2::Interface],
+) -> Result<(), ModelError> {
+    match interface {
+        Some(i) if !has.contains(&i) => Err(ModelError::NoSuchInterface {
+            path: path.to_path_buf(),
+            interface: i,
+            has: has
+                .iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+        }),
+        _ => Ok(()),
+    }
 }
 
 impl Model {
@@ -116,29 +156,59 @@ impl Model {
             path: path.to_path_buf(),
             source: Box::new(source),
         })?;
-        let interface = interface.map(|i| match i {
-            agent::FmuInterface::Cs => fmi2::Interface::CoSimulation,
-            agent::FmuInterface::Me => fmi2::Interface::ModelExchange,
-        });
-        if let Some(i) = interface {
-            if !fmu.interfaces().contains(&i) {
-                return Err(ModelError::NoSuchInterface {
-                    path: path.to_path_buf(),
-                    interface: i,
-                    has: fmu
-                        .interfaces()
-                        .iter()
-                        .map(|i| i.to_string())
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                });
-            }
-        }
+        Model::from_fmu(fmu, path, interface)
+    }
+
+    /// An FMU already opened (from `path`), to run through `interface`,
+    /// checked to be one it has.
+    pub fn from_fmu(
+        fmu: fmi2::Fmu,
+        path: &Path,
+        interface: Option<agent::FmuInterface>,
+    ) -> Result<Model, ModelError> {
+        let interface = interface.map(fmi_interface);
+        check_interface(path, interface, &fmu.interfaces())?;
         Ok(Model::Fmu {
             fmu: Arc::new(fmu),
             path: path.to_path_buf(),
             interface,
         })
+    }
+
+    /// An FMU to run in worker processes with `isolation`, through
+    /// `interface` (checked against its model description, read from the
+    /// archive without loading its code).
+    pub fn isolated_fmu(
+        path: &Path,
+        md: fmi2::ModelDescription,
+        interface: Option<agent::FmuInterface>,
+        isolation: fmu_worker::IsolationOptions,
+    ) -> Result<Model, ModelError> {
+        let interface = interface.map(fmi_interface);
+        check_interface(path, interface, &fmi2::declared_interfaces(&md))?;
+        Ok(Model::Isolated {
+            path: path.to_path_buf(),
+            md: Box::new(md),
+            interface,
+            isolation,
+        })
+    }
+
+    /// The FMU's path (none for the native feeder).
+    pub fn fmu_path(&self) -> Option<&Path> {
+        match self {
+            Model::Native { .. } => None,
+            Model::Fmu { path, .. } | Model::Isolated { path, .. } => Some(path),
+        }
+    }
+
+    /// The FMU's model description (none for the native feeder).
+    pub fn model_description(&self) -> Option<&fmi2::ModelDescription> {
+        match self {
+            Model::Native { .. } => None,
+            Model::Fmu { fmu, .. } => Some(fmu.model_description()),
+            Model::Isolated { md, .. } => Some(md),
+        }
     }
 
     pub fn describe(&self) -> String {
@@ -159,6 +229,19 @@ impl Model {
                     .or_else(|| fmi2::default_interface(fmu.model_description()))
                     .map_or("no interface".to_string(), |i| i.to_string())
             ),
+            Model::Isolated {
+                path,
+                md,
+                interface,
+                ..
+            } => format!(
+                "{} ({}, {}, isolated)",
+                md.model_name,
+                path.display(),
+                interface
+                    .or_else(|| fmi2::default_interface(md))
+                    .map_or("no interface".to_string(), |i| i.to_string())
+            ),
         }
     }
 
@@ -166,13 +249,28 @@ impl Model {
         match self {
             Model::Native { tcls } => NativeFeeder::new(*tcls).variables().clone(),
             Model::Fmu { fmu, .. } => fmu_backend::variable_table(fmu.model_description()),
+            Model::Isolated { md, .. } => fmu_backend::variable_table(md),
         }
     }
 
     pub fn capabilities(&self) -> Capabilities {
         match self {
             Model::Native { tcls } => NativeFeeder::new(*tcls).capabilities(),
-            Model::Fmu { fmu, .. } => fmu_backend::capabilities(fmu.model_description()),
+            Model::Fmu { fmu, interface, .. } => {
+                let md = fmu.model_description();
+                match interface.or_else(|| fmi2::default_interface(md)) {
+                    Some(i) => fmu_backend::capabilities_of(md, i),
+                    None => fmu_backend::capabilities(md),
+                }
+            }
+            // Each instance has a process of its own.
+            Model::Isolated { md, interface, .. } => Capabilities {
+                one_instance_per_process: false,
+                ..match interface.or_else(|| fmi2::default_interface(md)) {
+                    Some(i) => fmu_backend::capabilities_of(md, i),
+                    None => fmu_backend::capabilities(md),
+                }
+            },
         }
     }
 
@@ -187,6 +285,24 @@ impl Model {
                     me_driver::DriverOptions::default(),
                 )?))
             }
+            Model::Isolated {
+                path,
+                md,
+                interface,
+                isolation,
+            } => Ok(Box::new(
+                fmu_worker::IsolatedSimulator::spawn_with(
+                    path,
+                    md,
+                    isolation,
+                    fmu_worker::Drive::new(*interface, &me_driver::DriverOptions::default()),
+                )
+                .map_err(|e| SimError::Simulation {
+                    time: 0.0,
+                    message: e.to_string(),
+                    source: Some(Box::new(e)),
+                })?,
+            )),
         }
     }
 
@@ -195,6 +311,10 @@ impl Model {
         Box::new(move || self.instantiate())
     }
 }
+
+/// Opens the FMU at a path through an interface (see [`Resolve::open_fmu`]).
+pub type FmuOpener<'a> =
+    dyn Fn(&Path, Option<agent::FmuInterface>) -> Result<Model, ModelError> + 'a;
 
 /// How to resolve an environment file's model besides the file itself.
 pub struct Resolve<'a> {
@@ -213,6 +333,10 @@ pub struct Resolve<'a> {
     pub exporter_id: &'a [u8],
     /// No note on stderr after an export.
     pub quiet: bool,
+    /// Opens an FMU the file (or the override) names, through the interface
+    /// asked for: [`Model::open_fmu_with`] in this process, or a front end's
+    /// own choice (the CLI isolates FMUs from other tools in workers).
+    pub open_fmu: &'a FmuOpener<'a>,
 }
 
 /// The directory holding an environment file (relative paths in it start there).
@@ -229,13 +353,13 @@ pub fn base_dir(env_path: &Path) -> PathBuf {
 pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
     let interface = spec.interface;
     if let Some(p) = how.fmu_override {
-        return Model::open_fmu_with(p, interface);
+        return (how.open_fmu)(p, interface);
     }
     let env = how.label.to_string();
     let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
     match how.backend {
         Some(Backend::Fmu) if native_feeder => {
-            return Model::open_fmu_with(&(how.feeder_fmu)()?, interface)
+            return (how.open_fmu)(&(how.feeder_fmu)()?, interface)
         }
         Some(Backend::Native) if !native_feeder => {
             return Err(ModelError::NativeNeedsNativeFeeder { env })
@@ -251,7 +375,7 @@ pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
         return Err(ModelError::SeveralModels { env });
     }
     if let Some(fmu) = &spec.fmu {
-        return Model::open_fmu_with(&how.base_dir.join(fmu), interface);
+        return (how.open_fmu)(&how.base_dir.join(fmu), interface);
     }
     if let Some(m) = &spec.modelica {
         let path = cached_export(
@@ -260,7 +384,7 @@ pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
             how.exporter_id,
             how.quiet,
         )?;
-        return Model::open_fmu_with(&path, interface);
+        return (how.open_fmu)(&path, interface);
     }
     if interface.is_some() {
         return Err(ModelError::InterfaceOfBuiltIn { env });
@@ -318,6 +442,7 @@ mod tests {
             feeder_fmu: feeder,
             exporter_id: b"test",
             quiet: true,
+            open_fmu: &Model::open_fmu_with,
         }
     }
 

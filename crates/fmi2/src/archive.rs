@@ -12,13 +12,19 @@ use std::path::{Component, Path, PathBuf};
 
 use crate::error::Fmi2Error;
 
-/// Limits applied when opening an FMU.
+/// Limits applied when opening an FMU, and where it is unpacked.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OpenOptions {
-    /// Largest total unpacked size accepted (default 1 GiB).
+    /// Largest total unpacked size accepted (default 1 GiB); also the
+    /// largest archive file read into memory for a cached unpack.
     pub max_unpacked_bytes: u64,
     /// Largest number of entries accepted (default 100 000).
     pub max_entries: usize,
+    /// Unpack into this cache, once per archive content (keyed by its
+    /// SHA-256, see [`crate::unpack_cache`]), instead of a private
+    /// temporary directory per [`crate::Fmu`]: repeated opens skip the
+    /// extraction and a crashed process leaves nothing of its own behind.
+    pub unpack_cache: Option<PathBuf>,
 }
 
 impl Default for OpenOptions {
@@ -26,6 +32,7 @@ impl Default for OpenOptions {
         OpenOptions {
             max_unpacked_bytes: 1 << 30,
             max_entries: 100_000,
+            unpack_cache: None,
         }
     }
 }
@@ -97,29 +104,113 @@ pub(crate) struct Listing {
     pub model_description: Option<Vec<u8>>,
 }
 
-fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, Fmi2Error> {
-    let io_error = |source| Fmi2Error::Io {
+/// Refuses anything but a regular file (through links), before opening:
+/// opening a FIFO would block, a device would be read forever.
+pub(crate) fn check_regular(archive: &Path) -> Result<fs::Metadata, Fmi2Error> {
+    let meta = fs::metadata(archive).map_err(|source| Fmi2Error::Io {
         path: archive.to_path_buf(),
         source,
-    };
-    // Checked before opening: opening a FIFO would block.
-    if !fs::metadata(archive).map_err(io_error)?.is_file() {
+    })?;
+    if !meta.is_file() {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        let kind = if t.is_dir() {
+            "a directory"
+        } else if t.is_fifo() {
+            "a FIFO (named pipe)"
+        } else if t.is_socket() {
+            "a socket"
+        } else if t.is_char_device() || t.is_block_device() {
+            "a device node"
+        } else {
+            "a special file"
+        };
         return Err(Fmi2Error::NotAZip {
             path: archive.to_path_buf(),
-            reason: "not a regular file".into(),
+            reason: format!("{kind}, not a regular file"),
         });
     }
-    let file = fs::File::open(archive).map_err(io_error)?;
-    zip::ZipArchive::new(io::BufReader::new(file)).map_err(|e| Fmi2Error::NotAZip {
+    Ok(meta)
+}
+
+fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, Fmi2Error> {
+    check_regular(archive)?;
+    let file = fs::File::open(archive).map_err(|source| Fmi2Error::Io {
+        path: archive.to_path_buf(),
+        source,
+    })?;
+    zip_of(archive, io::BufReader::new(file))
+}
+
+/// The zip directory of `reader` (the bytes of `archive`).
+pub(crate) fn zip_of<R: Read + io::Seek>(
+    archive: &Path,
+    mut reader: R,
+) -> Result<zip::ZipArchive<R>, Fmi2Error> {
+    // The zip crate keys its directory by name, so a second entry of the
+    // same name would vanish from it: look in the raw directory first.
+    if let Some(entry) = duplicate_in_central_directory(&mut reader) {
+        return Err(Fmi2Error::InvalidEntryName {
+            entry,
+            reason: "duplicate entry name".into(),
+        });
+    }
+    zip::ZipArchive::new(reader).map_err(|e| Fmi2Error::NotAZip {
         path: archive.to_path_buf(),
         reason: e.to_string(),
     })
 }
 
+/// The first file name that occurs twice in the archive's central
+/// directory, read from the raw bytes (the end-of-central-directory record,
+/// then every file header). `None` when there is none, and for what this
+/// cannot read (a ZIP64 directory, a damaged one): the zip crate reports
+/// those. The reader is left at the start.
+fn duplicate_in_central_directory<R: Read + io::Seek>(reader: &mut R) -> Option<String> {
+    const EOCD: &[u8] = b"PK\x05\x06";
+    const FILE_HEADER: &[u8] = b"PK\x01\x02";
+    let u16_at = |b: &[u8], i: usize| u16::from_le_bytes([b[i], b[i + 1]]) as usize;
+    let u32_at = |b: &[u8], i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    let found = (|| -> Option<String> {
+        let len = reader.seek(io::SeekFrom::End(0)).ok()?;
+        // The record (22 bytes) and a comment of at most 64 KiB.
+        let tail_len = len.min(22 + 65_535);
+        reader.seek(io::SeekFrom::Start(len - tail_len)).ok()?;
+        let mut tail = vec![0; tail_len as usize];
+        reader.read_exact(&mut tail).ok()?;
+        let at = tail.windows(4).rposition(|w| w == EOCD)?;
+        let record = tail.get(at..at + 22)?;
+        let (size, offset) = (u32_at(record, 12), u32_at(record, 16));
+        if size == u32::MAX || offset == u32::MAX || u64::from(offset) + u64::from(size) > len {
+            return None;
+        }
+        reader.seek(io::SeekFrom::Start(offset.into())).ok()?;
+        let mut dir = vec![0; size as usize];
+        reader.read_exact(&mut dir).ok()?;
+        let mut seen = std::collections::HashSet::new();
+        let mut i = 0;
+        while i + 46 <= dir.len() && &dir[i..i + 4] == FILE_HEADER {
+            let (n, m, k) = (
+                u16_at(&dir, i + 28),
+                u16_at(&dir, i + 30),
+                u16_at(&dir, i + 32),
+            );
+            let name = dir.get(i + 46..i + 46 + n)?;
+            if !name.ends_with(b"/") && !seen.insert(name) {
+                return Some(String::from_utf8_lossy(name).into_owned());
+            }
+            i += 46 + n + m + k;
+        }
+        None
+    })();
+    let _ = reader.seek(io::SeekFrom::Start(0));
+    found
+}
+
 /// Pass 1 of unpacking (and all of inspecting): every name checked, links
 /// rejected, duplicates rejected, declared sizes summed against the limit.
-fn plan_entries(
-    zip: &mut zip::ZipArchive<io::BufReader<fs::File>>,
+fn plan_entries<R: Read + io::Seek>(
+    zip: &mut zip::ZipArchive<R>,
     options: &OpenOptions,
 ) -> Result<Vec<(String, PathBuf, bool)>, Fmi2Error> {
     if zip.len() > options.max_entries {
@@ -204,7 +295,16 @@ pub(crate) fn inspect(archive: &Path, options: &OpenOptions) -> Result<Listing, 
 /// Unpacks `archive` into `dest` (which must exist and be empty).
 pub(crate) fn unpack(archive: &Path, dest: &Path, options: &OpenOptions) -> Result<(), Fmi2Error> {
     let mut zip = open_zip(archive)?;
-    let plan = plan_entries(&mut zip, options)?;
+    unpack_zip(&mut zip, dest, options)
+}
+
+/// Unpacks an opened archive into `dest` (which must exist and be empty).
+pub(crate) fn unpack_zip<R: Read + io::Seek>(
+    zip: &mut zip::ZipArchive<R>,
+    dest: &Path,
+    options: &OpenOptions,
+) -> Result<(), Fmi2Error> {
+    let plan = plan_entries(zip, options)?;
 
     // Pass 2: extract, counting the bytes really produced.
     let mut written: u64 = 0;

@@ -114,6 +114,7 @@ mod logging;
 pub mod model_description;
 pub mod simulation;
 mod stepper;
+pub mod unpack_cache;
 mod validate;
 mod value;
 

@@ -25,9 +25,26 @@ enum Family {
     String,
 }
 
+/// Told about every FMI call an [`FmuSimulator`] is about to make: the
+/// function's name and the communication time. An isolation worker keeps
+/// the last one where it survives a crash of the FMU (its "black box").
+pub type CallHook = Box<dyn FnMut(&'static str, f64) + Send>;
+
+/// What an [`FmuSimulator`] does besides driving the FMU.
+#[derive(Default)]
+pub struct SimulatorHooks {
+    /// Called before every FMI call.
+    pub call: Option<CallHook>,
+    /// Every message the FMU logs, as it logs it (besides the `log` crate
+    /// and the error reports).
+    pub messages: Option<fmi2::MessageHandler>,
+}
+
 /// Any FMU as a [`Simulator`].
 pub struct FmuSimulator {
     fmu: Arc<fmi2::Fmu>,
+    hook: Option<CallHook>,
+    messages: Option<fmi2::MessageHandler>,
     interface: Interface,
     driver: DriverOptions,
     instance: Option<AnyInstance>,
@@ -145,12 +162,16 @@ fn instantiate(
     fmu: &fmi2::Fmu,
     interface: Interface,
     driver: &DriverOptions,
+    messages: Option<fmi2::MessageHandler>,
 ) -> Result<AnyInstance, SimError> {
     AnyInstance::instantiate(
         fmu,
         Some(interface),
         INSTANCE_NAME,
-        fmi2::InstanceOptions::default(),
+        fmi2::InstanceOptions {
+            message_handler: messages,
+            ..fmi2::InstanceOptions::default()
+        },
         driver.clone(),
     )
     .map_err(|e| fmi_err(0.0, e))
@@ -168,6 +189,31 @@ impl FmuSimulator {
         Self::with_interface(fmu, None, DriverOptions::default())
     }
 
+    /// Tell the hook about the FMI call about to be made.
+    #[inline]
+    fn enter(&mut self, call: &'static str) {
+        if let Some(h) = self.hook.as_mut() {
+            h(call, self.time);
+        }
+    }
+
+    /// A new instance of the FMU through this simulator's interface.
+    fn instantiate(&mut self) -> Result<AnyInstance, SimError> {
+        self.enter("fmi2Instantiate");
+        instantiate(
+            &self.fmu,
+            self.interface,
+            &self.driver,
+            self.messages.clone(),
+        )
+    }
+
+    /// Instantiate `fmu` with `hooks` (not yet initialised) through its
+    /// default interface.
+    pub fn with_hooks(fmu: Arc<fmi2::Fmu>, hooks: SimulatorHooks) -> Result<Self, SimError> {
+        Self::with_interface_and_hooks(fmu, None, DriverOptions::default(), hooks)
+    }
+
     /// Instantiate `fmu` through `interface` (`None`: the default one);
     /// `driver` says how a Model Exchange instance is integrated (without a
     /// relative tolerance: the FMU's `DefaultExperiment` tolerance, as
@@ -175,7 +221,17 @@ impl FmuSimulator {
     pub fn with_interface(
         fmu: Arc<fmi2::Fmu>,
         interface: Option<Interface>,
+        driver: DriverOptions,
+    ) -> Result<Self, SimError> {
+        Self::with_interface_and_hooks(fmu, interface, driver, SimulatorHooks::default())
+    }
+
+    /// [`Self::with_interface`] with `hooks`.
+    pub fn with_interface_and_hooks(
+        fmu: Arc<fmi2::Fmu>,
+        interface: Option<Interface>,
         mut driver: DriverOptions,
+        hooks: SimulatorHooks,
     ) -> Result<Self, SimError> {
         let md = fmu.model_description();
         let interface = match interface {
@@ -205,12 +261,13 @@ impl FmuSimulator {
                 (f, v.value_reference)
             })
             .collect();
-        let instance = instantiate(&fmu, interface, &driver)?;
-        Ok(FmuSimulator {
+        let mut sim = FmuSimulator {
             fmu,
+            hook: hooks.call,
+            messages: hooks.messages,
             interface,
             driver,
-            instance: Some(instance),
+            instance: None,
             vars,
             refs,
             caps,
@@ -221,7 +278,9 @@ impl FmuSimulator {
             grid_n: 0,
             initialized: false,
             scratch_vrs: Vec::new(),
-        })
+        };
+        sim.instance = Some(sim.instantiate()?);
+        Ok(sim)
     }
 
     /// The interface the FMU is driven through.
@@ -244,8 +303,14 @@ impl FmuSimulator {
         let (family, vr) = self.refs[id.index()];
         let time = self.time;
         let r = match family {
-            Family::Real => self.inst()?.set_real(&[vr], &[value]),
-            Family::Boolean => self.inst()?.set_boolean(&[vr], &[value != 0.0]),
+            Family::Real => {
+                self.enter("fmi2SetReal");
+                self.inst()?.set_real(&[vr], &[value])
+            }
+            Family::Boolean => {
+                self.enter("fmi2SetBoolean");
+                self.inst()?.set_boolean(&[vr], &[value != 0.0])
+            }
             Family::Integer => {
                 if value.fract() != 0.0 || value.abs() > f64::from(i32::MAX) {
                     return Err(SimError::InvalidValue {
@@ -254,6 +319,7 @@ impl FmuSimulator {
                         reason: "an Integer variable needs a whole number".into(),
                     });
                 }
+                self.enter("fmi2SetInteger");
                 self.inst()?.set_integer(&[vr], &[value as i32])
             }
             Family::String => {
@@ -295,6 +361,7 @@ impl Simulator for FmuSimulator {
             self.scratch_vrs.clear();
             self.scratch_vrs
                 .extend(ids.iter().map(|id| self.refs[id.index()].1));
+            self.enter("fmi2GetReal");
             let inst = self.instance.as_mut().ok_or_else(|| {
                 SimError::Other("the FMU instance was freed by a failed re-instantiation".into())
             })?;
@@ -307,6 +374,7 @@ impl Simulator for FmuSimulator {
             *o = match family {
                 Family::Real => {
                     let mut x = [0.0];
+                    self.enter("fmi2GetReal");
                     self.inst()?
                         .get_real(&[vr], &mut x)
                         .map_err(|e| fmi_err(time, e))?;
@@ -314,6 +382,7 @@ impl Simulator for FmuSimulator {
                 }
                 Family::Integer => {
                     let mut x = [0];
+                    self.enter("fmi2GetInteger");
                     self.inst()?
                         .get_integer(&[vr], &mut x)
                         .map_err(|e| fmi_err(time, e))?;
@@ -321,6 +390,7 @@ impl Simulator for FmuSimulator {
                 }
                 Family::Boolean => {
                     let mut x = [false];
+                    self.enter("fmi2GetBoolean");
                     self.inst()?
                         .get_boolean(&[vr], &mut x)
                         .map_err(|e| fmi_err(time, e))?;
@@ -338,11 +408,15 @@ impl Simulator for FmuSimulator {
     }
 
     fn initialize(&mut self, start_time: f64) -> Result<(), SimError> {
-        let inst = self.inst()?;
-        inst.setup_experiment(None, start_time, None)
-            .and_then(|_| inst.enter_initialization_mode())
-            .and_then(|_| inst.exit_initialization_mode())
-            .map_err(|e| fmi_err(start_time, e))?;
+        let fail = |e| fmi_err(start_time, e);
+        self.enter("fmi2SetupExperiment");
+        self.inst()?
+            .setup_experiment(None, start_time, None)
+            .map_err(fail)?;
+        self.enter("fmi2EnterInitializationMode");
+        self.inst()?.enter_initialization_mode().map_err(fail)?;
+        self.enter("fmi2ExitInitializationMode");
+        self.inst()?.exit_initialization_mode().map_err(fail)?;
         self.time = start_time;
         self.restart_grid();
         self.initialized = true;
@@ -364,6 +438,7 @@ impl Simulator for FmuSimulator {
             });
         }
         let time = self.time;
+        self.enter("fmi2DoStep");
         let inst = self.inst()?;
         match inst.step(time, h) {
             Ok(fmi2::StepOutcome::Completed) => {
@@ -394,6 +469,7 @@ impl Simulator for FmuSimulator {
     fn reset(&mut self) -> Result<(), SimError> {
         let time = self.time;
         if self.initialized {
+            self.enter("fmi2Reset");
             self.inst()?.reset().map_err(|e| fmi_err(time, e))?;
         }
         self.initialized = false;
@@ -405,9 +481,15 @@ impl Simulator for FmuSimulator {
     fn reinstantiate(&mut self) -> Result<(), SimError> {
         // Free first: an FMU that allows one instance per process must never
         // see two.
+        if self.snapshot.is_some() {
+            self.enter("fmi2FreeFMUstate");
+        }
         self.snapshot = None;
+        if self.instance.is_some() {
+            self.enter("fmi2FreeInstance");
+        }
         self.instance = None;
-        self.instance = Some(instantiate(&self.fmu, self.interface, &self.driver)?);
+        self.instance = Some(self.instantiate()?);
         self.initialized = false;
         self.time = 0.0;
         self.restart_grid();
@@ -416,9 +498,11 @@ impl Simulator for FmuSimulator {
 
     fn save_snapshot(&mut self) -> Result<(), SimError> {
         let time = self.time;
+        self.enter("fmi2GetFMUstate");
         let inst = self.inst()?;
         let state = inst.get_state().map_err(|e| fmi_err(time, e))?;
         if let Some(old) = self.snapshot.replace(state) {
+            self.enter("fmi2FreeFMUstate");
             let inst = self.inst()?;
             inst.free_state(old).map_err(|e| fmi_err(time, e))?;
         }
@@ -431,6 +515,7 @@ impl Simulator for FmuSimulator {
             .snapshot
             .take()
             .ok_or_else(|| SimError::Other("restore_snapshot before save_snapshot".into()))?;
+        self.enter("fmi2SetFMUstate");
         let inst = self.inst()?;
         let r = inst.set_state(&state);
         let t = inst.time();

@@ -122,6 +122,7 @@ impl PySpec {
                         feeder_fmu: &feeder,
                         exporter_id: &id,
                         quiet: false,
+                        open_fmu: &Model::open_fmu_with,
                     },
                 )
             })
@@ -286,10 +287,7 @@ impl PySpec {
     /// The FMU's path, or None for the native feeder.
     #[getter]
     fn fmu_path(&self) -> Option<PathBuf> {
-        match &self.model {
-            Model::Native { .. } => None,
-            Model::Fmu { path, .. } => Some(path.clone()),
-        }
+        self.model.fmu_path().map(Path::to_path_buf)
     }
 
     #[getter]

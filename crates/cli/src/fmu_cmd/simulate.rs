@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use fmi2::simulation::{OutputColumn, RecorderError};
 use fmi2::{
-    CsvRecorder, Fmu, InputTable, Interpolation, Recorder, SimulationEnd, SimulationOptions,
+    CsvRecorder, InputTable, Interpolation, Recorder, SimulationEnd, SimulationOptions,
     SimulationPlan, Value,
 };
 use outfile::AtomicFile;
@@ -108,6 +108,8 @@ pub struct FmuSimulateArgs {
     /// Output CSV (written only when the run completes).
     #[arg(long, visible_alias = "output-file")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub isolation: crate::isolation::IsolationArgs,
 }
 
 /// The CSV recorder, warning once per variable about NaN/Inf values.
@@ -166,7 +168,6 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         }
     });
 
-    let fmu = Fmu::open(&args.fmu).with_context(|| format!("opening {}", args.fmu.display()))?;
     let mut recorder = CliRecorder {
         csv: CsvRecorder::new(out),
     };
@@ -179,8 +180,37 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         absolute_tolerance: args.absolute_tolerance,
         ..me_driver::DriverOptions::default()
     };
-    let result = me_driver::simulate_plan(&fmu, &plan, options, driver, &mut recorder);
-    drop(fmu);
+    let isolation = args.isolation.decide(archive.model_description())?;
+    let result = match isolation {
+        None => {
+            let fmu = crate::cache::open_fmu(&args.fmu)?;
+            let r = me_driver::simulate_plan(&fmu, &plan, options, driver, &mut recorder)
+                .map_err(anyhow::Error::from);
+            drop(fmu);
+            r
+        }
+        Some(iso) => {
+            // The call log's writer, driven by the worker's trace lines.
+            let mut trace = options.call_logger.take();
+            let mut forward = |line: &str| {
+                if let Some(t) = trace.as_mut() {
+                    t(line)
+                }
+            };
+            let mut request = isolated_request(args);
+            request.drive = fmu_worker::Drive::new(Some(plan.interface), &driver);
+            fmu_worker::simulate_isolated(
+                &args.fmu,
+                &archive.model_description().model_name,
+                request,
+                &plan.columns,
+                &mut recorder,
+                Some(&mut forward),
+                &iso,
+            )
+            .map_err(anyhow::Error::from)
+        }
+    };
     // The call log is kept whether or not the run succeeded: it is how a
     // failure is understood.
     if let Some(CallLog::File(file)) = call_log {
@@ -214,6 +244,28 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The run's options as an isolated worker takes them (it reads the input
+/// file itself).
+fn isolated_request(args: &FmuSimulateArgs) -> fmu_worker::protocol::SimulateRequest {
+    fmu_worker::protocol::SimulateRequest {
+        start_time: args.start,
+        stop_time: args.stop,
+        step_size: args.step,
+        output_interval: args.output_interval,
+        relative_tolerance: args.relative_tolerance,
+        start_values: args.set.iter().chain(&args.start_values).cloned().collect(),
+        constant_inputs: args.input.clone(),
+        input_file: args.input_file.clone(),
+        interpolate: args.interpolate,
+        output_variables: args.output.clone(),
+        timeout_s: args.timeout,
+        debug_logging: args.debug_logging.clone(),
+        instance_name: Some("tclrl".into()),
+        trace_calls: args.fmi_logging.is_some(),
+        drive: fmu_worker::Drive::default(),
+    }
 }
 
 fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
