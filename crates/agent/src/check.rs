@@ -227,6 +227,46 @@ pub fn check(spec: &EnvSpec, vars: &VariableTable) -> Vec<Problem> {
             }
         }
     }
+    for (key, &period) in &spec.resample {
+        let k = format!("resample.\"{key}\"");
+        if !spec.randomize.contains_key(key) {
+            c.problem(
+                k,
+                period.to_string(),
+                "not a key of [randomize]: only drawn values can be re-drawn",
+            );
+            continue;
+        }
+        let n = period / spec.time.step;
+        if !(period > 0.0 && period.is_finite())
+            || n.round() < 1.0
+            || (n - n.round()).abs() > 1e-9 * n.max(1.0)
+        {
+            c.problem(
+                k.clone(),
+                period.to_string(),
+                format!(
+                    "the period must be a positive whole number of time.step ({})",
+                    spec.time.step
+                ),
+            );
+        }
+        if let Some(id) = vars
+            .expand(key)
+            .into_iter()
+            .find(|&id| !vars.get(id).settable_during_run())
+        {
+            let v = vars.get(id);
+            c.problem(
+                k,
+                period.to_string(),
+                format!(
+                    "`{}` is {} and {}: it cannot be changed during a run (re-drawing needs an input or a tunable parameter)",
+                    v.name, v.causality, v.variability
+                ),
+            );
+        }
+    }
     // Actions.
     if spec.action.is_empty() {
         c.problem(

@@ -71,6 +71,8 @@ pub struct StepResult {
 struct Draw {
     ids: Vec<VarId>,
     dist: Distribution,
+    /// Re-drawn every so many steps during the episode (`[resample]`).
+    every_steps: Option<usize>,
 }
 
 /// The environment file compiled against one simulator's variables.
@@ -85,6 +87,8 @@ pub struct Compiled {
     fixed_values: Vec<f64>,
     draws: Vec<Draw>,
     n_draws: usize,
+    /// Some draw is re-drawn during the episode.
+    resampled: bool,
     action_ids: Vec<VarId>,
     /// `n_actions x n_action_vars`, row-major.
     action_table: Vec<f64>,
@@ -179,10 +183,45 @@ impl Compiled {
         }
         let mut draws = Vec::new();
         for (key, dist) in &spec.randomize {
+            let ids = table.expand_or_err(key)?;
+            let every_steps = match spec.resample.get(key) {
+                None => None,
+                Some(&period) => {
+                    let n = period / spec.time.step;
+                    if !(period > 0.0 && period.is_finite())
+                        || n.round() < 1.0
+                        || (n - n.round()).abs() > 1e-9 * n.max(1.0)
+                    {
+                        return Err(cfg_err(format!(
+                            "resample.\"{key}\" = {period}: the period must be a positive whole number of time.step ({})",
+                            spec.time.step
+                        )));
+                    }
+                    if let Some(&id) = ids.iter().find(|&&id| !table.get(id).settable_during_run())
+                    {
+                        let v = table.get(id);
+                        return Err(cfg_err(format!(
+                            "resample.\"{key}\": `{}` is {} and {}: it cannot be changed during a run (re-drawing needs an input or a tunable parameter; the exported feeder FMU's `tcl[N].u` is fixed, the native feeder's is tunable)",
+                            v.name, v.causality, v.variability
+                        )));
+                    }
+                    Some(n.round() as usize)
+                }
+            };
             draws.push(Draw {
-                ids: table.expand_or_err(key)?,
+                ids,
                 dist: dist.clone(),
+                every_steps,
             });
+        }
+        if let Some(key) = spec
+            .resample
+            .keys()
+            .find(|k| !spec.randomize.contains_key(*k))
+        {
+            return Err(cfg_err(format!(
+                "resample.\"{key}\": not a key of [randomize] (only drawn values can be re-drawn)"
+            )));
         }
         let n_draws = draws.iter().map(|d| d.ids.len()).sum();
         let action_ids = spec
@@ -314,6 +353,7 @@ impl Compiled {
             strategy,
             fixed_ids,
             fixed_values,
+            resampled: draws.iter().any(|d| d.every_steps.is_some()),
             draws,
             n_draws,
             action_ids,
@@ -354,6 +394,20 @@ impl Compiled {
     }
 }
 
+/// One draw from `dist`.
+#[inline]
+fn sample(dist: &Distribution, rng: &mut ChaCha8Rng) -> f64 {
+    match dist {
+        Distribution::Uniform([a, b]) => a + (b - a) * rng.gen::<f64>(),
+        Distribution::Normal([mean, std]) => {
+            let u1: f64 = rng.gen();
+            let u2: f64 = rng.gen();
+            mean + std * (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        }
+        Distribution::Choice(values) => values[rng.gen_range(0..values.len())],
+    }
+}
+
 /// One episode at a time over a simulator.
 pub struct Env<S: Simulator> {
     sim: S,
@@ -361,6 +415,14 @@ pub struct Env<S: Simulator> {
     buf: Vec<f64>,
     draw_values: Vec<f64>,
     draw_ids: Vec<VarId>,
+    /// The episode's generator after the reset's draws (continued by
+    /// `[resample]` re-draws).
+    rng: ChaCha8Rng,
+    /// Steps simulated since t = 0 in this episode (warm-up included): the
+    /// clock of `[resample]`.
+    steps_since_zero: usize,
+    /// Scratch for one re-draw.
+    redraw_values: Vec<f64>,
     n_steps: usize,
     steps: usize,
     done: bool,
@@ -384,6 +446,9 @@ impl<S: Simulator> Env<S> {
             buf: compiled.buf_template.clone(),
             draw_values: vec![0.0; compiled.n_draws],
             draw_ids,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            steps_since_zero: 0,
+            redraw_values: Vec::new(),
             n_steps: compiled.n_steps,
             steps: 0,
             done: true,
@@ -453,20 +518,35 @@ impl<S: Simulator> Env<S> {
         let mut k = 0;
         for d in &self.c.draws {
             for _ in &d.ids {
-                self.draw_values[k] = match &d.dist {
-                    Distribution::Uniform([a, b]) => a + (b - a) * rng.gen::<f64>(),
-                    Distribution::Normal([mean, std]) => {
-                        let u1: f64 = rng.gen();
-                        let u2: f64 = rng.gen();
-                        mean + std
-                            * (-2.0 * (1.0 - u1).ln()).sqrt()
-                            * (std::f64::consts::TAU * u2).cos()
-                    }
-                    Distribution::Choice(values) => values[rng.gen_range(0..values.len())],
-                };
+                self.draw_values[k] = sample(&d.dist, &mut rng);
                 k += 1;
             }
         }
+        self.rng = rng;
+        self.steps_since_zero = 0;
+    }
+
+    /// Count one simulated step; at every `[resample]` period, re-draw
+    /// those variables (in key order, then declaration order) from the
+    /// episode's generator and set them.
+    #[inline]
+    fn count_step(&mut self) -> Result<(), SimError> {
+        self.steps_since_zero += 1;
+        for d in &self.c.draws {
+            let Some(every) = d.every_steps else {
+                continue;
+            };
+            if self.steps_since_zero % every != 0 {
+                continue;
+            }
+            self.redraw_values.clear();
+            for _ in &d.ids {
+                let x = sample(&d.dist, &mut self.rng);
+                self.redraw_values.push(x);
+            }
+            self.sim.set(&d.ids, &self.redraw_values)?;
+        }
+        Ok(())
     }
 
     fn set_start_values(&mut self) -> Result<(), SimError> {
@@ -523,6 +603,9 @@ impl<S: Simulator> Env<S> {
                     "the model terminated during the warm-up, at t = {}",
                     self.sim.time()
                 )));
+            }
+            if self.c.resampled {
+                self.count_step()?;
             }
         }
         self.steps = 0;
@@ -600,6 +683,10 @@ impl<S: Simulator> Env<S> {
         self.sim.set(&self.c.action_ids, &self.last_action)?;
         let outcome = self.sim.step(self.c.step)?;
         self.observe()?;
+        if self.c.resampled {
+            // after the observation: the new values act from t on
+            self.count_step()?;
+        }
         self.steps += 1;
         self.record();
         let model_ended = outcome == StepOutcome::Terminated;

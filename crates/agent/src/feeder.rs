@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::discretize::{Binning, EqualWidthBins};
 use crate::error::AgentError;
-use crate::spec::{BinSpec, DoneEnds, EnvSpec, ParamValue, ResetChoice};
+use crate::spec::{BinSpec, Distribution, DoneEnds, EnvSpec, ParamValue, ResetChoice};
 
 /// `examples/feeder/env.toml`, the base of every translation.
 pub const FEEDER_ENV_TOML: &str = include_str!("../../../examples/feeder/env.toml");
@@ -61,6 +61,39 @@ pub enum InitMode {
     Stochastic,
 }
 
+/// Initial temperatures of the TCLs (**our choice**: the paper gives none;
+/// docs/model.md section 2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialTemperatures {
+    /// `modelica/TCLGrid.mo`'s grid: evenly spaced in the dead band within
+    /// each half of the feeder (19.775 ... 20.225 for 20 TCLs).
+    #[default]
+    Grid,
+    /// Uniform in the default dead band [19.75, 20.25), drawn for every TCL
+    /// from the episode seed (after the `u`s and the switch states, so the
+    /// `u`s stay the defaults').
+    Uniform,
+    /// Every TCL at this temperature.
+    Constant(f64),
+}
+
+/// Initial switch states of the TCLs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum InitialSwitches {
+    /// The paper's: the first half on, the rest off (TCLs 1-10 of 20).
+    #[default]
+    Paper,
+    /// On or off with probability 1/2 each, drawn for every TCL from the
+    /// episode seed (after the `u`s, before the temperatures).
+    Random,
+}
+
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
+}
+
 /// When an overshoot (`APL > RPL + overshoot_limit`) ends the episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -104,8 +137,22 @@ pub struct EnvConfig {
     /// ... in the episodes selected here.
     pub termination: Termination,
     /// Extra backend parameters set before every reset (e.g. `theta_a`,
-    /// `tcl3.C`), after the ones the env derives itself.
+    /// `tcl3.C`, `v_min`, `T_v`, the native model's `tap_step`), after the
+    /// ones the env derives itself.
     pub parameters: BTreeMap<String, f64>,
+    /// Initial temperatures (default: the model's grid).
+    #[serde(skip_serializing_if = "is_default")]
+    pub initial_temperatures: InitialTemperatures,
+    /// Initial switch states (default: the paper's half on).
+    #[serde(skip_serializing_if = "is_default")]
+    pub initial_switches: InitialSwitches,
+    /// Stochastic case only: re-draw every `u` every so many seconds during
+    /// the episode (sample and hold; a whole number of `dt`), continuing
+    /// the episode's generator. None (default): drawn once per episode, as
+    /// in the paper. Needs `u` settable during a run: the native feeder
+    /// only (the exported FMU's `u` is a fixed parameter).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub u_redraw_every: Option<f64>,
 }
 
 impl Default for EnvConfig {
@@ -122,6 +169,9 @@ impl Default for EnvConfig {
             overshoot_reward: -1000.0,
             termination: Termination::default(),
             parameters: BTreeMap::new(),
+            initial_temperatures: InitialTemperatures::default(),
+            initial_switches: InitialSwitches::default(),
+            u_redraw_every: None,
         }
     }
 }
@@ -165,6 +215,31 @@ impl EnvConfig {
                 return bad("env.rpl step_down needs high != low (use constant)".into());
             }
         }
+        if let InitialTemperatures::Constant(x) = self.initial_temperatures {
+            if !x.is_finite() {
+                return bad(format!(
+                    "env.initial_temperatures.constant must be finite, got {x}"
+                ));
+            }
+        }
+        if let Some(every) = self.u_redraw_every {
+            if self.init != InitMode::Stochastic {
+                return bad(
+                    "env.u_redraw_every needs env.init = \"stochastic\" (there is no u to re-draw)"
+                        .into(),
+                );
+            }
+            let n = every / self.dt;
+            if !(every > 0.0 && every.is_finite())
+                || n.round() < 1.0
+                || (n - n.round()).abs() > 1e-9 * n.max(1.0)
+            {
+                return bad(format!(
+                    "env.u_redraw_every ({every}) must be a positive whole number of control steps dt ({})",
+                    self.dt
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -184,6 +259,16 @@ impl EnvConfig {
         }
     }
 }
+
+/// The `[randomize]` key of the stochastic `u` in `examples/feeder/env.toml`.
+pub const U_KEY: &str = "tcl*.u";
+
+/// `[randomize]` keys of the random initial states. Written `tcl[*]` so that
+/// they sort after [`U_KEY`] (`[` > `*`): draws follow key order, so the
+/// `u`s of a variant with random initial states are the defaults' `u`s.
+pub const THETA_START_KEY: &str = "tcl[*].theta_start";
+/// See [`THETA_START_KEY`]: sorts after [`U_KEY`] (and before the temperatures).
+pub const ON_START_KEY: &str = "tcl[*].on_start";
 
 /// A bare TCL parameter name (`u`, `theta_a`) means every TCL's.
 fn feeder_key(name: &str) -> String {
@@ -238,6 +323,28 @@ fn tcl_factor(n_tcl: usize) -> f64 {
 }
 
 impl EnvConfig {
+    /// The initial-state settings as `[parameters]` and `[randomize]` of `s`.
+    fn add_initial_state(&self, s: &mut EnvSpec) {
+        let band = tcl_model::TclParams::default();
+        match self.initial_temperatures {
+            InitialTemperatures::Grid => {}
+            InitialTemperatures::Constant(x) => {
+                s.parameters
+                    .insert("tcl*.theta_start".into(), ParamValue::Number(x));
+            }
+            InitialTemperatures::Uniform => {
+                s.randomize.insert(
+                    THETA_START_KEY.into(),
+                    Distribution::Uniform([band.theta_min, band.theta_max]),
+                );
+            }
+        }
+        if self.initial_switches == InitialSwitches::Random {
+            s.randomize
+                .insert(ON_START_KEY.into(), Distribution::Choice(vec![0.0, 1.0]));
+        }
+    }
+
     /// The same episodes as an environment file for the paper's 20 TCLs
     /// (see [`EnvConfig::to_spec_for`]).
     pub fn to_spec(&self, seed: u64, binning: &Binning) -> Result<EnvSpec, AgentError> {
@@ -298,6 +405,10 @@ impl EnvConfig {
         s.parameters = params;
         if self.init == InitMode::Deterministic {
             s.randomize.clear();
+        }
+        self.add_initial_state(&mut s);
+        if let Some(every) = self.u_redraw_every {
+            s.resample.insert(U_KEY.to_string(), every);
         }
         s.action[0].values = self.actions.clone();
         s.observation[0].levels = Some(self.rpl.levels().into_iter().map(scale).collect());
@@ -396,5 +507,148 @@ mod tests {
         let fd = cfg.to_spec_for(0, &Binning::FreedmanDiaconis, 200).unwrap();
         assert_eq!(fd.observation[1].bins, Some(BinSpec::FreedmanDiaconis));
         assert!(cfg.to_spec_for(0, &Binning::default(), 0).is_err());
+    }
+
+    fn native_env(cfg: &EnvConfig) -> crate::Env<tcl_model::NativeFeeder> {
+        let spec = cfg.to_spec(0, &Binning::default()).unwrap();
+        crate::Env::from_spec(tcl_model::NativeFeeder::new(20), &spec).unwrap()
+    }
+
+    fn read(env: &crate::Env<tcl_model::NativeFeeder>, pattern: &str) -> Vec<f64> {
+        let mut sim = env.simulator().clone();
+        let ids = simulator::Simulator::variables(&sim).expand(pattern);
+        let mut out = vec![0.0; ids.len()];
+        simulator::Simulator::get(&mut sim, &ids, &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn initial_state_settings_become_parameters_and_draws_after_the_us() {
+        let cfg = EnvConfig {
+            initial_temperatures: InitialTemperatures::Uniform,
+            initial_switches: InitialSwitches::Random,
+            ..EnvConfig::default()
+        };
+        let s = cfg.to_spec(0, &Binning::default()).unwrap();
+        let keys: Vec<&str> = s.randomize.keys().map(String::as_str).collect();
+        assert_eq!(keys, [U_KEY, ON_START_KEY, THETA_START_KEY], "draw order");
+        assert_eq!(
+            s.randomize[THETA_START_KEY],
+            Distribution::Uniform([19.75, 20.25])
+        );
+        let mut env = native_env(&cfg);
+        env.reset(17).unwrap();
+        // the u draws are the defaults' (paired comparisons)
+        assert_eq!(read(&env, "tcl[*].u"), tcl_model::stochastic_u(17, 20));
+        let theta = read(&env, "tcl[*].theta_start");
+        assert!(
+            theta.iter().all(|t| (19.75..20.25).contains(t)),
+            "{theta:?}"
+        );
+        assert_eq!(read(&env, "tcl[*].theta"), theta);
+        let on = read(&env, "tcl[*].on");
+        assert!(on.iter().all(|&x| x == 0.0 || x == 1.0));
+        assert!(on.contains(&0.0) && on.contains(&1.0), "{on:?}");
+        env.reset(18).unwrap();
+        assert_ne!(
+            read(&env, "tcl[*].theta_start"),
+            theta,
+            "a new draw per episode"
+        );
+
+        // deterministic: only the initial-state draws; constant temperatures
+        let det = EnvConfig {
+            init: InitMode::Deterministic,
+            initial_temperatures: InitialTemperatures::Constant(20.1),
+            ..EnvConfig::default()
+        };
+        let s = det.to_spec(0, &Binning::default()).unwrap();
+        assert!(s.randomize.is_empty());
+        assert_eq!(s.parameters["tcl*.theta_start"], ParamValue::Number(20.1));
+        let mut env = native_env(&det);
+        env.reset(0).unwrap();
+        assert_eq!(read(&env, "tcl[*].theta"), vec![20.1; 20]);
+        assert_eq!(read(&env, "tcl[*].u"), vec![0.0; 20]);
+        let bad = EnvConfig {
+            initial_temperatures: InitialTemperatures::Constant(f64::NAN),
+            ..EnvConfig::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn u_redrawn_every_t_u_continues_the_episode_generator_and_holds_in_between() {
+        use rand::{Rng, SeedableRng};
+        let cfg = EnvConfig {
+            u_redraw_every: Some(10.0),
+            ..EnvConfig::default()
+        };
+        let s = cfg.to_spec(0, &Binning::default()).unwrap();
+        assert_eq!(s.resample[U_KEY], 10.0);
+        let mut env = native_env(&cfg);
+        env.reset(5).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut next = || (0..20).map(|_| rng.gen::<f64>()).collect::<Vec<f64>>();
+        let first = next();
+        assert_eq!(read(&env, "tcl[*].u"), first);
+        for _ in 0..9 {
+            env.step(2).unwrap();
+            assert_eq!(read(&env, "tcl[*].u"), first, "held between re-draws");
+        }
+        env.step(2).unwrap(); // t = 10
+        let second = next();
+        assert_eq!(read(&env, "tcl[*].u"), second);
+        for _ in 0..10 {
+            env.step(2).unwrap();
+        }
+        assert_eq!(read(&env, "tcl[*].u"), next(), "t = 20");
+        // the next episode starts from its own seed again
+        env.reset(5).unwrap();
+        assert_eq!(read(&env, "tcl[*].u"), first);
+
+        for bad in [
+            EnvConfig {
+                u_redraw_every: Some(2.5),
+                dt: 5.0,
+                ..EnvConfig::default()
+            },
+            EnvConfig {
+                u_redraw_every: Some(10.0),
+                init: InitMode::Deterministic,
+                ..EnvConfig::default()
+            },
+            EnvConfig {
+                u_redraw_every: Some(0.0),
+                ..EnvConfig::default()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn redrawing_a_fixed_parameter_is_rejected_with_the_reason() {
+        // The toy model's (and the exported FMU's) u is a fixed parameter.
+        let mut s = EnvConfig {
+            u_redraw_every: Some(10.0),
+            ..EnvConfig::default()
+        }
+        .to_spec(0, &Binning::default())
+        .unwrap();
+        s.simulator = None;
+        let e = crate::Env::from_spec(crate::mock::ToySim::default(), &s)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("resample") && e.contains("cannot be changed during a run"),
+            "{e}"
+        );
+        s.resample.insert("nothing*".into(), 1.0);
+        let e = crate::Env::from_spec(tcl_model::NativeFeeder::new(20), &s)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("not a key of [randomize]"), "{e}");
     }
 }

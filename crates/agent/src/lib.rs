@@ -94,7 +94,9 @@ pub use experiment::{
     KStats, NoProgress, Progress, RepeatSummary, RunContext, SimulatorFactory, SweepConfig,
     SweepSummary, TrainConfig, TrainSummary,
 };
-pub use feeder::{EnvConfig, InitMode, RplProfile, Termination, PAPER_TCLS};
+pub use feeder::{
+    EnvConfig, InitMode, InitialSwitches, InitialTemperatures, RplProfile, Termination, PAPER_TCLS,
+};
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};
 pub use spec::EnvSpec;

@@ -367,6 +367,14 @@ pub struct EnvSpec {
     /// (and declaration order within a pattern).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub randomize: BTreeMap<String, Distribution>,
+    /// `[randomize]` keys re-drawn during the episode, every so many seconds
+    /// of simulated time (sample and hold; a whole number of `time.step`s):
+    /// at every communication point `t = j * period` (j >= 1) the key's
+    /// variables get fresh draws from the episode's generator, continuing
+    /// its stream. The variables must be settable during a run (inputs or
+    /// tunable parameters, e.g. the native feeder's `tcl[N].u`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub resample: BTreeMap<String, f64>,
     #[serde(deserialize_with = "one_or_many")]
     pub action: Vec<ActionSpec>,
     #[serde(default)]

@@ -85,6 +85,21 @@ pub struct ReproduceArgs {
     pub quiet: bool,
 }
 
+#[derive(Args)]
+pub struct SensitivityArgs {
+    #[arg(long, default_value = "results/sensitivity")]
+    pub out: PathBuf,
+    /// The paper's quick-mode episode counts (for CI).
+    #[arg(long)]
+    pub quick: bool,
+    #[arg(long, default_value_t = 2020)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 /// Progress bars with episodes/s and ETA.
 struct Bars {
     bar: std::sync::Mutex<Option<ProgressBar>>,
@@ -447,6 +462,31 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         println!(
             "report: {} ({:.1} s)",
             args.out.join("report.md").display(),
+            summary.total_wall_time_s
+        );
+    }
+    Ok(())
+}
+
+/// `tclrl sensitivity`: always on the native model (two of the variants,
+/// `u` re-drawn during a run and the tap changer, exist only there).
+pub fn sensitivity(args: &SensitivityArgs) -> Result<()> {
+    let factory = factory(BackendKind::Native, None, agent::PAPER_TCLS);
+    let bars = Bars::new();
+    let opts = paper::SensitivityOptions {
+        quick: args.quick,
+        seed: args.seed,
+        threads: args.threads,
+        out_dir: args.out.clone(),
+        backend: BackendKind::Native.to_string(),
+    };
+    let progress: &dyn Progress = if args.quiet { &NoProgress } else { &bars };
+    let summary = paper::sensitivity(&opts, factory.as_ref(), progress)
+        .context("the sensitivity study on the native backend")?;
+    if !args.quiet {
+        println!(
+            "report: {} ({:.1} s)",
+            args.out.join("sensitivity.md").display(),
             summary.total_wall_time_s
         );
     }

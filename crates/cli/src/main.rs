@@ -40,6 +40,9 @@ enum Command {
     Train(experiments::ExperimentArgs),
     /// The paper end to end: export, every experiment, report.md.
     Reproduce(experiments::ReproduceArgs),
+    /// How much our modelling choices matter: Tables 1-2 and the main
+    /// Q-learning case under variants of them (native backend), sensitivity.md.
+    Sensitivity(experiments::SensitivityArgs),
     /// Environment files: a commented template, and checks against a model.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
@@ -80,6 +83,7 @@ fn run(command: Command) -> Result<()> {
         Command::Sweep(args) => experiments::sweep(&args),
         Command::Train(args) => experiments::train(&args),
         Command::Reproduce(args) => experiments::reproduce(&args),
+        Command::Sensitivity(args) => experiments::sensitivity(&args),
         Command::Env(cmd) => env_cmd::run(cmd),
     }
 }

@@ -28,6 +28,18 @@ struct Discrepancy {
 /// step `step`, k drawn from K_LEVELS every second (held over each
 /// communication step).
 fn run_pair(n: usize, seed: u64, stop: f64, step: f64, step_down: bool) -> Discrepancy {
+    run_pair_with(n, seed, stop, step, step_down, &[])
+}
+
+/// [`run_pair`] with parameters set on both backends before the reset.
+fn run_pair_with(
+    n: usize,
+    seed: u64,
+    stop: f64,
+    step: f64,
+    step_down: bool,
+    settings: &[(String, f64)],
+) -> Discrepancy {
     let fmu = fmi2::Fmu::open(common::feeder_fmu_of(n as i64)).expect("open FMU");
     let mut a = FmuBackend::new(&fmu).expect("FMU backend");
     assert_eq!(a.n_tcl(), n);
@@ -41,6 +53,11 @@ fn run_pair(n: usize, seed: u64, stop: f64, step: f64, step_down: bool) -> Discr
             backend.set_parameter("P_ref_height", 1.1 * scale).unwrap();
             backend.set_parameter("P_ref_step", 0.3 * scale).unwrap();
             backend.set_parameter("t_ref_step", stop / 2.0).unwrap();
+        }
+    }
+    for backend in [&mut a as &mut dyn Backend, &mut b as &mut dyn Backend] {
+        for (name, value) in settings {
+            backend.set_parameter(name, *value).unwrap();
         }
     }
     a.reset(Some(seed)).unwrap();
@@ -92,10 +109,23 @@ fn compare_events(fmu: &[SwitchEvent], native: &[SwitchEvent], seed: u64, d: &mu
 }
 
 fn check_all(n: usize, seeds: u64, label: &str, stop: f64, step: f64, step_down: bool) {
+    check_all_with(n, seeds, label, stop, step, step_down, |_| Vec::new());
+}
+
+/// [`check_all`] with per-seed parameter settings.
+fn check_all_with(
+    n: usize,
+    seeds: u64,
+    label: &str,
+    stop: f64,
+    step: f64,
+    step_down: bool,
+    settings: impl Fn(u64) -> Vec<(String, f64)>,
+) {
     let label = format!("n = {n}, {label}");
     let mut worst = Discrepancy::default();
     for seed in 0..seeds {
-        let d = run_pair(n, seed, stop, step, step_down);
+        let d = run_pair_with(n, seed, stop, step, step_down, &settings(seed));
         assert!(
             d.dp <= MAX_DP,
             "{label} seed {seed}: max |dP_total| = {:e}",
@@ -145,6 +175,55 @@ fn fmu_and_native_agree_for_200_tcls() {
     check_all(200, 4, "constant RPL, 1 s", 200.0, 1.0, false);
     check_all(200, 4, "step-down RPL, 1 s", 200.0, 1.0, true);
     check_all(200, 4, "constant RPL, 5 s", 200.0, 5.0, false);
+}
+
+/// The settings that are our choices (docs/model.md), at values other than
+/// the defaults, on both backends. (`u` re-drawn during a run and the tap
+/// changer are native only: the FMU's `u` is fixed and the exporter cannot
+/// express a tap changer.)
+#[test]
+fn fmu_and_native_agree_for_other_voltage_limits_and_time_constants() {
+    let set = |pairs: &[(&str, f64)]| -> Vec<(String, f64)> {
+        pairs.iter().map(|(n, v)| (n.to_string(), *v)).collect()
+    };
+    check_all_with(20, 6, "v in [0.8, 1.2]", 200.0, 1.0, false, |_| {
+        set(&[("v_min", 0.8), ("v_max", 1.2)])
+    });
+    check_all_with(20, 6, "T_v = 2 s", 200.0, 1.0, false, |_| {
+        set(&[("T_v", 2.0)])
+    });
+    check_all_with(
+        20,
+        6,
+        "T_v = 0.1 s, v in [0.95, 1.05]",
+        200.0,
+        1.0,
+        true,
+        |_| set(&[("T_v", 0.1), ("v_min", 0.95), ("v_max", 1.05)]),
+    );
+}
+
+#[test]
+fn fmu_and_native_agree_for_other_initial_states() {
+    // all at one temperature
+    check_all_with(20, 6, "theta_start = 20.0", 200.0, 1.0, false, |_| {
+        vec![("theta_start".to_string(), 20.0)]
+    });
+    // uniform in the band and a random on/off pattern, from the seed (as
+    // the environment's [randomize] draws them)
+    check_all_with(20, 6, "random initial state", 200.0, 1.0, false, |seed| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1417);
+        (1..=20)
+            .flat_map(|i| {
+                let theta = 19.75 + 0.5 * rng.gen::<f64>();
+                let on = f64::from(u8::from(rng.gen::<bool>()));
+                [
+                    (format!("tcl[{i}].theta_start"), theta),
+                    (format!("tcl[{i}].on_start"), on),
+                ]
+            })
+            .collect()
+    });
 }
 
 #[test]

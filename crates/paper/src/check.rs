@@ -169,6 +169,13 @@ fn placeholder(cell: &str) -> Option<String> {
 
 /// Check `markdown` (a `report.md`); `Err` lists every problem found.
 pub fn check_report(markdown: &str) -> Result<(), Vec<String>> {
+    check_tables(markdown, REQUIRED_TABLES)
+}
+
+/// Check a markdown report against its `required` tables (a title, every
+/// cell filled, numbers where numbers are expected); `Err` lists every
+/// problem found.
+pub fn check_tables(markdown: &str, required: &[TableSpec]) -> Result<(), Vec<String>> {
     let mut problems = Vec::new();
     if !markdown.lines().any(|l| l.starts_with("# ")) {
         problems.push("no title (a line starting with \"# \")".to_string());
@@ -205,7 +212,7 @@ pub fn check_report(markdown: &str) -> Result<(), Vec<String>> {
             }
         }
     }
-    for spec in REQUIRED_TABLES {
+    for spec in required {
         let Some(t) = all.iter().find(|t| t.heading.starts_with(spec.heading)) else {
             problems.push(format!(
                 "missing table under a heading starting with {:?}",

@@ -10,6 +10,10 @@
 //! writes the report, which it then checks ([`check_report`]) so that a hole
 //! in the results fails the run instead of passing silently.
 //!
+//! [`sensitivity`] (`tclrl sensitivity`, issue 15) re-runs Tables 1-2 and
+//! the main Q-learning case under variants of our modelling choices and
+//! writes `sensitivity.md` ("How much our choices matter").
+//!
 //! Quick mode runs exactly the same experiments (same gains, RPL values,
 //! windows, binnings) with far fewer episodes ([`plan::Scale::quick`]); its
 //! numbers are a smoke test, not a reproduction.
@@ -20,6 +24,7 @@ pub mod paper_reference;
 pub mod plan;
 mod report;
 mod run;
+pub mod sensitivity;
 pub mod verdict;
 
 use std::path::PathBuf;
@@ -29,6 +34,7 @@ use serde::{Deserialize, Serialize};
 pub use check::check_report;
 pub use plan::{Plan, Scale};
 pub use run::{ConstantResult, TrainResult};
+pub use sensitivity::{sensitivity, SensitivityOptions, SensitivitySummary};
 pub use verdict::Verdict;
 
 /// What `tclrl reproduce` was asked to do.

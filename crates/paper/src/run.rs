@@ -93,11 +93,13 @@ impl Progress for Labelled<'_> {
     }
 }
 
-struct Runner<'a> {
+/// Runs constant cases and training runs into `opts.out_dir`, timing each
+/// (also used by [`crate::sensitivity`]).
+pub(crate) struct Runner<'a> {
     opts: &'a ReproduceOptions,
     factory: &'a SimulatorFactory,
     progress: &'a dyn Progress,
-    times: Vec<ExperimentTime>,
+    pub(crate) times: Vec<ExperimentTime>,
     /// Finished training runs, for reuse of identical configurations.
     done: Vec<(TrainConfig, TrainResult)>,
 }
@@ -109,7 +111,21 @@ fn experiment_err(dir: &str) -> impl FnOnce(agent::AgentError) -> PaperError + '
     }
 }
 
-impl Runner<'_> {
+impl<'a> Runner<'a> {
+    pub(crate) fn new(
+        opts: &'a ReproduceOptions,
+        factory: &'a SimulatorFactory,
+        progress: &'a dyn Progress,
+    ) -> Self {
+        Runner {
+            opts,
+            factory,
+            progress,
+            times: Vec::new(),
+            done: Vec::new(),
+        }
+    }
+
     fn ctx<'b>(&'b self, dir: &'b Path, progress: &'b Labelled<'b>) -> RunContext<'b> {
         RunContext {
             factory: self.factory,
@@ -127,7 +143,7 @@ impl Runner<'_> {
         }
     }
 
-    fn constant(&mut self, case: &ConstantCase) -> Result<ConstantResult, PaperError> {
+    pub(crate) fn constant(&mut self, case: &ConstantCase) -> Result<ConstantResult, PaperError> {
         log::info!("running {} ({})", case.dir, case.title);
         let t0 = Instant::now();
         let root = self.opts.out_dir.join(&case.dir);
@@ -165,7 +181,7 @@ impl Runner<'_> {
         })
     }
 
-    fn train(&mut self, run: &TrainRun) -> Result<TrainResult, PaperError> {
+    pub(crate) fn train(&mut self, run: &TrainRun) -> Result<TrainResult, PaperError> {
         if let Some((_, earlier)) = self.done.iter().find(|(c, _)| *c == run.config) {
             log::info!("{}: same configuration as {}, reused", run.dir, earlier.dir);
             let r = TrainResult {
@@ -269,13 +285,7 @@ pub(crate) fn reproduce(
         })
     })?;
     output::write_atomic(&opts.out_dir.join("plan.toml"), plan_toml.as_bytes())?;
-    let mut r = Runner {
-        opts,
-        factory,
-        progress,
-        times: Vec::new(),
-        done: Vec::new(),
-    };
+    let mut r = Runner::new(opts, factory, progress);
     let table1 = plan
         .table1
         .iter()

@@ -45,6 +45,68 @@ enum PieceEnd {
     StepEnd,
     RegimeChange(Regime),
     ReferenceStep,
+    /// The tap changer moves one tap in this direction (+1 up, -1 down).
+    TapMove(i64),
+}
+
+/// The tap changer's state (`FeederParams::tap_step > 0`, native only).
+///
+/// The voltage is `1 + j step` for the tap `j` in `[j_lo, j_hi]` (the taps
+/// within `[v_min, v_max]`). The controller's set point `v_set` (the same
+/// clamped `1 + k (P_ref - P_total)` as for the lag) names a target tap, the
+/// nearest one; while the target differs from `j` in the same direction, a
+/// timer runs, and after `delay` seconds `j` moves one tap towards it. A
+/// further move needs another `delay`. Between moves `v` is constant, so the
+/// temperatures follow the closed form with a constant voltage, and
+/// `P_total`, hence `v_set` and the target, only change at switching events,
+/// the reference step and gain changes: the timer is re-examined at the
+/// start of every piece.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct TapChanger {
+    step: f64,
+    delay: f64,
+    j: i64,
+    j_lo: i64,
+    j_hi: i64,
+    /// (time the target started to differ, direction of the move).
+    timer: Option<(f64, i64)>,
+}
+
+impl TapChanger {
+    fn new(step: f64, delay: f64, v_min: f64, v_max: f64) -> Self {
+        // Tolerance: limits that are a whole number of taps from 1 stay taps.
+        let j_lo = ((v_min - 1.0) / step - 1e-9).ceil() as i64;
+        let j_hi = ((v_max - 1.0) / step + 1e-9).floor() as i64;
+        Self {
+            step,
+            delay,
+            j: 0,
+            j_lo: j_lo.min(0),
+            j_hi: j_hi.max(0),
+            timer: None,
+        }
+    }
+
+    fn voltage(&self) -> f64 {
+        1.0 + self.j as f64 * self.step
+    }
+
+    /// The nearest tap to `v_set`, within the limits.
+    fn target(&self, v_set: f64) -> i64 {
+        (((v_set - 1.0) / self.step).round() as i64).clamp(self.j_lo, self.j_hi)
+    }
+
+    /// Update the timer for the set point `v_set` at time `t`; the time of
+    /// the next move and its direction, if one is pending.
+    fn pending(&mut self, v_set: f64, t: f64) -> Option<(f64, i64)> {
+        let dir = (self.target(v_set) - self.j).signum();
+        self.timer = match self.timer {
+            _ if dir == 0 => None,
+            Some((t0, d)) if d == dir => Some((t0, d)),
+            _ => Some((t, dir)),
+        };
+        self.timer.map(|(t0, d)| (t0 + self.delay, d))
+    }
 }
 
 /// Feeder-level parameters in use since the last reset.
@@ -105,6 +167,8 @@ pub struct Feeder {
     /// Regime to start the next piece in, set only right after a regime
     /// change (where `v` sits on the boundary).
     regime_hint: Option<Regime>,
+    /// The tap changer in place of the lag (`tap_step > 0`).
+    tap: Option<TapChanger>,
 
     record_events: bool,
     events: Vec<SwitchEvent>,
@@ -150,6 +214,7 @@ impl Feeder {
             before_ref_step: false,
             g_on: 0.0,
             regime_hint: None,
+            tap: None,
             record_events: true,
             events: Vec::new(),
             work: Work::default(),
@@ -246,9 +311,43 @@ impl Feeder {
         self.k = 0.0;
         self.before_ref_step = 0.0 < p.t_ref_step;
         self.regime_hint = None;
+        self.tap =
+            (p.tap_step > 0.0).then(|| TapChanger::new(p.tap_step, p.tap_delay, p.v_min, p.v_max));
         self.events.clear();
         self.work = Work::default();
         self.update_g_on();
+        Ok(())
+    }
+
+    /// Change the stochastic component `u` of TCL `i` (0-based) now, during
+    /// the run: from here on its time constant is `R (C + u range)` (the
+    /// temperature stays continuous). This is what a sample-and-hold noise
+    /// source does (docs/model.md section 3, "re-drawn `u`"); unlike the
+    /// other parameters, which wait for the next reset, `u` is tunable.
+    pub fn set_u(&mut self, i: usize, u: f64) -> Result<(), BackendError> {
+        let n = self.params.n_tcl();
+        let bad = |reason: String| BackendError::InvalidValue {
+            name: format!("tcl[{}].u", i + 1),
+            value: u,
+            reason,
+        };
+        if i >= n {
+            return Err(bad(format!("the feeder has {n} TCLs")));
+        }
+        let mut t = self.params.tcls[i];
+        t.u = u;
+        if !(u.is_finite() && t.tau() > 0.0 && t.tau().is_finite()) {
+            return Err(bad(
+                "the time constant R * (C + u * range) must be positive and finite".into(),
+            ));
+        }
+        self.params.tcls[i].u = u;
+        if i < self.tau.len() {
+            // the same operations as `restart`, so setting u before or
+            // after initialisation gives the same bits
+            self.tau[i] = t.tau();
+            self.inv_tau[i] = 1.0 / t.tau();
+        }
         Ok(())
     }
 
@@ -421,14 +520,35 @@ impl Feeder {
             v_max: self.fc.v_max,
             t_v: self.fc.t_v,
         };
-        let regime = self
-            .regime_hint
-            .take()
-            .unwrap_or_else(|| law.regime_at(self.v));
-        let vp = law.piece(self.v, regime);
-
         let mut h = t_end - self.t;
         let mut end = PieceEnd::StepEnd;
+        let vp = if let Some(mut tap) = self.tap {
+            let v_set = self.v_set();
+            let pending = tap.pending(v_set, self.t);
+            self.tap = Some(tap);
+            if let Some((t_move, dir)) = pending {
+                let h_move = (t_move - self.t).max(0.0);
+                if h_move <= h {
+                    h = h_move;
+                    end = PieceEnd::TapMove(dir);
+                }
+            }
+            // v is constant between moves
+            VoltagePiece {
+                regime: Regime::Unclamped,
+                r: self.v,
+                gamma: 0.0,
+                c: 0.0,
+                mu: 1.0 / self.fc.t_v,
+                exit: None,
+            }
+        } else {
+            let regime = self
+                .regime_hint
+                .take()
+                .unwrap_or_else(|| law.regime_at(self.v));
+            law.piece(self.v, regime)
+        };
         if let Some((t_exit, next)) = vp.exit {
             if t_exit < h {
                 h = t_exit;
@@ -543,8 +663,12 @@ impl Feeder {
             }
             self.update_g_on();
             self.regime_hint = None;
-            if h_e >= h && end == PieceEnd::ReferenceStep {
-                self.before_ref_step = false;
+            if h_e >= h {
+                match end {
+                    PieceEnd::ReferenceStep => self.before_ref_step = false,
+                    PieceEnd::TapMove(dir) => self.move_tap(dir),
+                    PieceEnd::StepEnd | PieceEnd::RegimeChange(_) => {}
+                }
             }
         } else {
             std::mem::swap(&mut self.theta, &mut self.theta_end);
@@ -562,6 +686,10 @@ impl Feeder {
                     self.before_ref_step = false;
                     self.regime_hint = None;
                 }
+                PieceEnd::TapMove(dir) => {
+                    self.regime_hint = None;
+                    self.move_tap(dir);
+                }
             }
         }
         Ok(())
@@ -571,7 +699,23 @@ impl Feeder {
         match end {
             PieceEnd::StepEnd => t_end,
             PieceEnd::ReferenceStep => self.fc.t_ref_step,
-            PieceEnd::RegimeChange(_) => (self.t + h).min(t_end),
+            PieceEnd::RegimeChange(_) | PieceEnd::TapMove(_) => (self.t + h).min(t_end),
+        }
+    }
+
+    /// The controller's set point now: `clamp(1 + k (P_ref - P_total),
+    /// v_min, v_max)`.
+    pub fn v_set(&self) -> f64 {
+        let s = 1.0 + self.k * (self.p_ref() - self.p_total());
+        self.fc.v_max.min(self.fc.v_min.max(s))
+    }
+
+    /// Move the tap changer one tap in direction `dir`; the timer restarts.
+    fn move_tap(&mut self, dir: i64) {
+        if let Some(tap) = &mut self.tap {
+            tap.j = (tap.j + dir).clamp(tap.j_lo, tap.j_hi);
+            tap.timer = None;
+            self.v = tap.voltage();
         }
     }
 

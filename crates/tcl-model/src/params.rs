@@ -80,6 +80,13 @@ pub const FEEDER_PARAMETER_NAMES: [&str; 6] = [
     "T_v",
 ];
 
+/// Parameters of the native model only (**our choice**, docs/model.md
+/// section 2, "tap changer"): the exporter cannot express a tap changer with
+/// a delay (it needs time-delayed discrete events), so `modelica/TCLGrid.mo`
+/// and its FMU have no such parameters. `tap_step = 0` (the default) is the
+/// first-order lag of `TCLGrid.mo`.
+pub const NATIVE_ONLY_PARAMETER_NAMES: [&str; 2] = ["tap_step", "tap_delay"];
+
 /// Parameters of one TCL (docs/model.md section 1); the FMU names them
 /// `tcl[N].<field>`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -196,6 +203,14 @@ pub struct FeederParams {
     pub v_max: f64,
     /// Time constant of the voltage regulation, s.
     pub T_v: f64,
+    /// Tap changer (native only, see [`NATIVE_ONLY_PARAMETER_NAMES`]): with
+    /// `tap_step > 0` the bus voltage takes only the values `1 + j tap_step`
+    /// within `[v_min, v_max]`, moving one tap towards the controller's set
+    /// point once the set point has been nearer another tap for `tap_delay`
+    /// seconds; 0 (default): the first-order lag with time constant `T_v`.
+    pub tap_step: f64,
+    /// Delay of each tap move, s (tap changer only).
+    pub tap_delay: f64,
 }
 
 impl Default for FeederParams {
@@ -229,6 +244,8 @@ impl FeederParams {
             v_min: 0.9,
             v_max: 1.1,
             T_v: 0.5,
+            tap_step: 0.0,
+            tap_delay: 0.0,
         }
     }
 
@@ -259,6 +276,7 @@ impl FeederParams {
     pub fn names(&self) -> Vec<String> {
         let mut names: Vec<String> = FEEDER_PARAMETER_NAMES
             .iter()
+            .chain(&NATIVE_ONLY_PARAMETER_NAMES)
             .map(|s| s.to_string())
             .collect();
         for i in 1..=self.n_tcl() {
@@ -277,6 +295,8 @@ impl FeederParams {
             "v_min" => Some(self.v_min),
             "v_max" => Some(self.v_max),
             "T_v" => Some(self.T_v),
+            "tap_step" => Some(self.tap_step),
+            "tap_delay" => Some(self.tap_delay),
             _ => None,
         };
         if let Some(x) = feeder {
@@ -311,6 +331,8 @@ impl FeederParams {
             "v_min" => Some(&mut self.v_min),
             "v_max" => Some(&mut self.v_max),
             "T_v" => Some(&mut self.T_v),
+            "tap_step" => Some(&mut self.tap_step),
+            "tap_delay" => Some(&mut self.tap_delay),
             _ => None,
         };
         if let Some(slot) = feeder {
@@ -382,10 +404,13 @@ impl FeederParams {
             value,
             reason: reason.to_string(),
         };
-        for name in FEEDER_PARAMETER_NAMES {
+        for name in FEEDER_PARAMETER_NAMES
+            .iter()
+            .chain(&NATIVE_ONLY_PARAMETER_NAMES)
+        {
             let x = self.get(name)?;
             if !x.is_finite() {
-                return Err(bad(name.to_string(), x, "not a finite number"));
+                return Err(bad((*name).to_string(), x, "not a finite number"));
             }
         }
         if self.T_v <= 0.0 {
@@ -396,6 +421,33 @@ impl FeederParams {
         }
         if self.v_max < self.v_min {
             return Err(bad("v_max".into(), self.v_max, "must be >= v_min"));
+        }
+        if self.tap_step < 0.0 {
+            return Err(bad("tap_step".into(), self.tap_step, "must be >= 0"));
+        }
+        if self.tap_delay < 0.0 {
+            return Err(bad("tap_delay".into(), self.tap_delay, "must be >= 0"));
+        }
+        if self.tap_step > 0.0 && self.tap_delay <= 0.0 {
+            return Err(bad(
+                "tap_delay".into(),
+                self.tap_delay,
+                "a tap changer needs a delay > 0 (without one a high gain makes it hunt between taps at one instant)",
+            ));
+        }
+        if self.tap_step > 0.0 && !(self.v_min <= 1.0 && 1.0 <= self.v_max) {
+            return Err(bad(
+                "tap_step".into(),
+                self.tap_step,
+                "a tap changer starts at v = 1, so it needs v_min <= 1 <= v_max",
+            ));
+        }
+        if self.tap_step > 0.0 && (self.v_max - self.v_min) / self.tap_step > 1e6 {
+            return Err(bad(
+                "tap_step".into(),
+                self.tap_step,
+                "more than a million taps between v_min and v_max",
+            ));
         }
         for (i, t) in self.tcls.iter().enumerate() {
             let name = |p: &str| format!("tcl[{}].{p}", i + 1);

@@ -3,6 +3,12 @@
 //! by our exporter: `tcl[7].u`), so an environment file written for the
 //! feeder FMU runs unchanged on `simulator = "native-feeder"`. The scalar
 //! names of FMUs exported before arrays (`tcl7.u`) are accepted as aliases.
+//!
+//! Two differences from the FMU, both for settings the exporter cannot
+//! express (docs/model.md): the tap changer's parameters `tap_step` and
+//! `tap_delay` exist only here (after `T_v`), and `tcl[N].u` is a *tunable*
+//! parameter, settable during a run, so an environment file can re-draw it
+//! every `T_u` seconds (`[resample]`); in the FMU it is fixed.
 
 use simulator::{
     Capabilities, Causality, SimError, Simulator, StepOutcome, VarId, VarType, Variability,
@@ -11,7 +17,9 @@ use simulator::{
 
 use crate::backend::BackendError;
 use crate::feeder::Feeder;
-use crate::params::{FeederParams, FEEDER_PARAMETER_NAMES, TCL_PARAMETER_NAMES};
+use crate::params::{
+    FeederParams, FEEDER_PARAMETER_NAMES, NATIVE_ONLY_PARAMETER_NAMES, TCL_PARAMETER_NAMES,
+};
 
 /// What a variable id stands for in the native model.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,6 +27,8 @@ enum Slot {
     K,
     /// A parameter, set by name through [`FeederParams::set`].
     Parameter,
+    /// `tcl[i+1].u`: a parameter that stays settable during the run.
+    U(usize),
     TclP(usize),
     PTotal,
     PRef,
@@ -100,9 +110,15 @@ impl NativeFeeder {
             ),
             Slot::K,
         );
-        for p in FEEDER_PARAMETER_NAMES {
+        for p in FEEDER_PARAMETER_NAMES
+            .iter()
+            .chain(&NATIVE_ONLY_PARAMETER_NAMES)
+        {
             let start = defaults.get(p).ok();
-            push(var(p.into(), c, v, VarType::Real, start), Slot::Parameter);
+            push(
+                var((*p).into(), c, v, VarType::Real, start),
+                Slot::Parameter,
+            );
         }
         let local =
             |name: String, vt| var(name, Causality::Local, Variability::Continuous, vt, None);
@@ -134,7 +150,12 @@ impl NativeFeeder {
                     VarType::Real
                 };
                 let start = defaults.get(&name).ok();
-                push(var(name, c, v, vt, start), Slot::Parameter);
+                if p == "u" {
+                    let tunable = var(name, c, Variability::Tunable, vt, start);
+                    push(tunable, Slot::U(i));
+                } else {
+                    push(var(name, c, v, vt, start), Slot::Parameter);
+                }
             }
             push(
                 local(format!("tcl[{}].v", i + 1), VarType::Real),
@@ -193,6 +214,7 @@ impl NativeFeeder {
             Slot::V | Slot::TclV(_) => f.outputs_v(),
             Slot::K => f.k(),
             Slot::Parameter => f.params().get(self.vars.name(id)).map_err(to_sim)?,
+            Slot::U(i) => f.params().tcls[i].u,
             Slot::TclP(i) => f.tcl_power(i),
             Slot::VSet => {
                 let p = f.params();
@@ -238,7 +260,8 @@ impl Simulator for NativeFeeder {
                     }
                     self.k_start = value;
                 }
-                Slot::Parameter if !self.initialized => {
+                Slot::U(i) if self.initialized => self.feeder.set_u(i, value).map_err(to_sim)?,
+                Slot::Parameter | Slot::U(_) if !self.initialized => {
                     let name = self.vars.name(id).to_string();
                     self.feeder.params_mut().set(&name, value).map_err(to_sim)?;
                 }
@@ -340,6 +363,9 @@ mod tests {
         assert_eq!(t.name(VarId(0)), "k_in");
         let u = t.expand("tcl*.u");
         assert_eq!(u.len(), 20);
+        // native-only parameters follow the FMU's feeder parameters
+        let tap = t.lookup("tap_step").unwrap();
+        assert_eq!(t.name(VarId(tap.0 - 1)), "T_v");
         assert_eq!(t.name(u[1]), "tcl[2].u");
         assert_eq!(t.name(u[9]), "tcl[10].u");
         assert_eq!(t.lookup("tcl[7].u").unwrap(), t.lookup("tcl7.u").unwrap());
@@ -382,8 +408,16 @@ mod tests {
             let o = old.outputs();
             assert_eq!(y, [o.p_total, o.p_ref, o.v]);
         }
-        // Parameters are fixed during a run; reset restores the defaults.
-        assert!(sim.set(&[us[0]], &[0.5]).is_err());
+        // Parameters are fixed during a run except the tunable u (a
+        // sample-and-hold noise source); reset restores the defaults.
+        let c1 = t.lookup("tcl[1].C").unwrap();
+        assert!(sim.set(&[c1], &[2.5]).is_err());
+        assert_eq!(t.get(us[0]).variability, Variability::Tunable);
+        sim.set(&[us[0]], &[0.5]).unwrap();
+        let mut u_now = [0.0];
+        sim.get(&[us[0]], &mut u_now).unwrap();
+        assert_eq!(u_now, [0.5]);
+        assert!(sim.set(&[us[0]], &[-5.0]).is_err(), "tau would be negative");
         sim.reset().unwrap();
         let mut u0 = [1.0];
         sim.initialize(0.0).unwrap();
