@@ -376,3 +376,43 @@ pub fn is_input(vars: &VariableTable, name: &str) -> bool {
     vars.find(name)
         .is_some_and(|id| vars.get(id).causality == Causality::Input)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use simulator::Simulator;
+
+    #[test]
+    fn resample_problems_name_the_key_and_the_reason() {
+        let mut spec = crate::EnvConfig {
+            u_redraw_every: Some(10.0),
+            ..crate::EnvConfig::default()
+        }
+        .to_spec(0, &crate::Binning::default())
+        .unwrap();
+        let native = tcl_model::NativeFeeder::new(20);
+        assert!(check(&spec, native.variables()).is_empty());
+        // the toy model's u (like the FMU's) is a fixed parameter
+        let toy = crate::mock::ToySim::default();
+        let p = check(&spec, toy.variables());
+        assert!(
+            p.iter().any(|p| p.key == "resample.\"tcl*.u\""
+                && p.message.contains("cannot be changed during a run")),
+            "{p:?}"
+        );
+        spec.resample.insert("tcl*.u".into(), 2.5);
+        spec.resample.insert("P_ref_height".into(), 1.0);
+        let p: Vec<String> = check(&spec, native.variables())
+            .iter()
+            .map(|p| p.to_string())
+            .collect();
+        assert!(
+            p.iter().any(|m| m.contains("whole number of time.step")),
+            "{p:?}"
+        );
+        assert!(
+            p.iter().any(|m| m.contains("not a key of [randomize]")),
+            "{p:?}"
+        );
+    }
+}

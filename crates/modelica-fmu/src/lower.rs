@@ -463,6 +463,15 @@ impl<'a> Lowerer<'a> {
                  (`der(x) = e`, `a*der(x) = e`)"
                     .to_string(),
             )),
+            "sample" | "delay" => Err(self.unsupported(
+                line,
+                format!(
+                    "unsupported function `{name}`: time events and delays cannot be exported \
+                     (only state events of `when` conditions are); a tap changer with a delay is \
+                     therefore a variant of the native model only (`tap_step`, `tap_delay`, see \
+                     docs/model.md)"
+                ),
+            )),
             _ => Err(self.unsupported(
                 line,
                 format!(

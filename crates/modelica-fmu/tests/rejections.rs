@@ -283,6 +283,26 @@ fn unsupported_function_is_rejected_with_its_name_and_line() {
 }
 
 #[test]
+fn tap_changer_with_sample_or_delay_is_rejected_pointing_to_the_native_variant() {
+    // A tap changer (discrete voltage steps after a delay), written the
+    // usual ways: the exporter has no time events, so it refuses clearly
+    // rather than emitting a wrong FMU.
+    for (call, line) in [
+        ("sample(0, tap_delay)", "Test.mo:7:"),
+        (
+            "delay(v_set, tap_delay) > pre(v) + tap_step / 2",
+            "Test.mo:7:",
+        ),
+    ] {
+        let src = format!(
+            "model A\n  parameter Real tap_step = 0.0125;\n  parameter Real tap_delay = 2;\n  input Real v_set;\n  discrete Real v(start = 1, fixed = true);\nequation\n  when {call} then\n    v = pre(v) + tap_step;\n  end when;\nend A;\n"
+        );
+        let msg = error_of(&src, "A");
+        assert_mentions(&msg, &[line, "time events", "native model", "tap_step"]);
+    }
+}
+
+#[test]
 fn algebraic_loop_is_reported_with_variables_and_lines() {
     let msg = error_of(
         "model A\n  Real x;\n  Real y;\n  Real z(start = 0);\nequation\n  x = 2 * y + z;\n  y = x - 1;\n  der(z) = -z;\nend A;\n",

@@ -17,6 +17,10 @@ use crate::PaperError;
 /// Relative stem (without extension) of the figure.
 const FIGURE: &str = "figures/table2_median_vs_k";
 
+/// A Table 2 curve with median(k = 0.5) / median(k = 7) below this is
+/// called flat (its best k is noise).
+const FLAT_TREND: f64 = 1.1;
+
 /// Heading of the variants table.
 pub const VARIANTS_HEADING: &str = "Variants";
 
@@ -359,6 +363,25 @@ fn statement(s: &SensitivitySummary) -> String {
             format!(" ({})", never.join(", "))
         },
     );
+    let flat: Vec<&VariantResult> = s
+        .variants
+        .iter()
+        .filter(|v| v.k_trend < FLAT_TREND)
+        .collect();
+    if !flat.is_empty() {
+        let _ = writeln!(
+            out,
+            "\nUnder {} of the {n} variants ({}) the Table 2 curve is flat (k-trend below \
+             {FLAT_TREND}): there the best stochastic k, and with it F2 and F7, is decided by \
+             median differences of a few per cent between neighbouring gains, within the noise \
+             of {} episodes, and should not be read as a finding either way.",
+            flat.len(),
+            ids(&flat),
+            s.variants
+                .first()
+                .map_or(0, |v| v.table2.per_k.first().map_or(0, |k| k.stats.n)),
+        );
+    }
     let paper_trend = paper_table2_median(Some(0.5)) / paper_table2_median(Some(7.0));
     // "Reproduces the shape": the median falls with k by at least 2/3 of the
     // paper's factor and k = 7 is the best gain.
