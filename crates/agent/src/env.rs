@@ -536,7 +536,7 @@ impl<S: Simulator> Env<S> {
             let Some(every) = d.every_steps else {
                 continue;
             };
-            if self.steps_since_zero % every != 0 {
+            if !self.steps_since_zero.is_multiple_of(every) {
                 continue;
             }
             self.redraw_values.clear();

@@ -27,11 +27,7 @@ struct Discrepancy {
 /// Run both backends with `n` TCLs over `stop` seconds with communication
 /// step `step`, k drawn from K_LEVELS every second (held over each
 /// communication step).
-fn run_pair(n: usize, seed: u64, stop: f64, step: f64, step_down: bool) -> Discrepancy {
-    run_pair_with(n, seed, stop, step, step_down, &[])
-}
-
-/// [`run_pair`] with parameters set on both backends before the reset.
+/// `settings` are set on both backends before the reset.
 fn run_pair_with(
     n: usize,
     seed: u64,

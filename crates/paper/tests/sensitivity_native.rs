@@ -29,10 +29,12 @@ fn quick_sensitivity_study_writes_a_complete_section_with_its_figure() {
     assert!(md.contains("## How much our choices matter"));
     assert!(md.contains("**Quick mode**"));
     assert!(md.contains("**In plain words.**"));
-    for ext in ["png", "svg"] {
-        assert!(out
-            .join(format!("figures/table2_median_vs_k.{ext}"))
-            .is_file());
+    for stem in ["single", "combined"] {
+        for ext in ["png", "svg"] {
+            let f = format!("figures/table2_median_vs_k_{stem}.{ext}");
+            assert!(out.join(&f).is_file(), "{f}");
+            assert!(md.contains(&format!("]({f})")), "{f} not linked");
+        }
     }
     assert_eq!(s.variants.len(), variants().len());
     for v in &s.variants {

@@ -8,10 +8,12 @@ use tcl_model::{Backend, Feeder, FeederParams};
 const STEP: f64 = 0.0125;
 
 fn tap_feeder(step: f64, delay: f64) -> Feeder {
-    let mut p = FeederParams::default();
-    p.tap_step = step;
-    p.tap_delay = delay;
-    Feeder::try_new(p).unwrap()
+    Feeder::try_new(FeederParams {
+        tap_step: step,
+        tap_delay: delay,
+        ..FeederParams::default()
+    })
+    .unwrap()
 }
 
 /// `(v - 1) / step` is a whole number (to rounding).
@@ -69,8 +71,10 @@ fn tap_changer_with_a_short_delay_reaches_the_set_points_tap_quickly() {
     // set point 0.9: two taps of 0.05 below 1
     assert!((f.outputs().v - 0.9).abs() < 1e-12, "{}", f.outputs().v);
     // without a delay a high gain would hunt between taps at one instant
-    let mut p = FeederParams::default();
-    p.tap_step = 0.05;
+    let p = FeederParams {
+        tap_step: 0.05,
+        ..FeederParams::default()
+    };
     let e = Feeder::try_new(p).unwrap_err().to_string();
     assert!(e.contains("tap_delay") && e.contains("hunt"), "{e}");
 }
@@ -78,9 +82,10 @@ fn tap_changer_with_a_short_delay_reaches_the_set_points_tap_quickly() {
 #[test]
 fn tap_changer_with_zero_step_is_exactly_the_lag() {
     let mut a = Feeder::new(FeederParams::default());
-    let mut p = FeederParams::default();
-    p.tap_delay = 3.0; // ignored without taps
-    let mut b = Feeder::new(p);
+    let mut b = Feeder::new(FeederParams {
+        tap_delay: 3.0, // ignored without taps
+        ..FeederParams::default()
+    });
     for f in [&mut a, &mut b] {
         f.reset(Some(4)).unwrap();
     }
@@ -97,22 +102,30 @@ fn tap_changer_with_zero_step_is_exactly_the_lag() {
 
 #[test]
 fn tap_changer_needs_the_middle_tap_within_the_limits() {
-    let mut p = FeederParams::default();
-    p.tap_step = STEP;
-    p.tap_delay = 1.0;
-    p.v_min = 1.01;
-    p.v_max = 1.2;
+    let p = FeederParams {
+        tap_step: STEP,
+        tap_delay: 1.0,
+        v_min: 1.01,
+        v_max: 1.2,
+        ..FeederParams::default()
+    };
     let e = Feeder::try_new(p).unwrap_err().to_string();
     assert!(
         e.contains("tap_step") && e.contains("v_min <= 1 <= v_max"),
         "{e}"
     );
-    let mut p = FeederParams::default();
-    p.tap_step = -0.1;
-    assert!(Feeder::try_new(p).is_err());
-    let mut p = FeederParams::default();
-    p.tap_delay = -1.0;
-    assert!(Feeder::try_new(p).is_err());
+    for p in [
+        FeederParams {
+            tap_step: -0.1,
+            ..FeederParams::default()
+        },
+        FeederParams {
+            tap_delay: -1.0,
+            ..FeederParams::default()
+        },
+    ] {
+        assert!(Feeder::try_new(p).is_err());
+    }
 }
 
 #[test]

@@ -488,9 +488,9 @@ pub fn sensitivity(
         variants: results,
         report: opts.out_dir.join("sensitivity.md"),
     };
-    let figure = report::draw_figure(&opts.out_dir, &summary)?;
+    let figures = report::draw_figures(&opts.out_dir, &summary)?;
     summary.total_wall_time_s = t0.elapsed().as_secs_f64();
-    let markdown = report::render(&summary, &figure);
+    let markdown = report::render(&summary, &figures);
     output::write_atomic(&summary.report, markdown.as_bytes())?;
     output::write_json(&opts.out_dir.join("sensitivity.json"), &summary)?;
     check_sensitivity_report(&markdown).map_err(|problems| PaperError::ReportCheck {

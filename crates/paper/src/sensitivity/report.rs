@@ -14,8 +14,12 @@ use crate::paper_reference as paper;
 use crate::report::num;
 use crate::PaperError;
 
-/// Relative stem (without extension) of the figure.
-const FIGURE: &str = "figures/table2_median_vs_k";
+/// Relative stems (without extension) of the figures: one-at-a-time
+/// variants, combinations.
+const FIGURES: [&str; 2] = [
+    "figures/table2_median_vs_k_single",
+    "figures/table2_median_vs_k_combined",
+];
 
 /// A Table 2 curve with median(k = 0.5) / median(k = 7) below this is
 /// called flat (its best k is noise).
@@ -58,8 +62,10 @@ pub fn check_sensitivity_report(markdown: &str) -> Result<(), Vec<String>> {
     if !markdown.contains("## How much our choices matter") {
         problems.push("missing the section \"How much our choices matter\"".into());
     }
-    if !markdown.contains(&format!("]({FIGURE}.png)")) {
-        problems.push(format!("the figure {FIGURE}.png is not linked"));
+    for figure in FIGURES {
+        if !markdown.contains(&format!("]({figure}.png)")) {
+            problems.push(format!("the figure {figure}.png is not linked"));
+        }
     }
     if problems.is_empty() {
         Ok(())
@@ -68,40 +74,54 @@ pub fn check_sensitivity_report(markdown: &str) -> Result<(), Vec<String>> {
     }
 }
 
-/// The figure: Table 2 median MSE against k, one line per variant, and the
-/// paper's.
-pub(super) fn draw_figure(out: &Path, s: &SensitivitySummary) -> Result<String, PaperError> {
+/// The figures: Table 2 median MSE against k beside the paper's, for the
+/// one-at-a-time variants and for the combinations (with the defaults).
+/// Returns the two relative stems.
+pub(super) fn draw_figures(out: &Path, s: &SensitivitySummary) -> Result<[String; 2], PaperError> {
     let dir = out.join("figures");
     std::fs::create_dir_all(&dir).map_err(|e| agent::AgentError::Io {
         path: dir.display().to_string(),
         source: e,
     })?;
-    let mut series = vec![(
+    let paper_line = (
         "paper (k = 2: 0.0444 for the printed 0.444)".to_string(),
         paper::CONSTANT_KS
             .iter()
             .map(|&k| (k, paper_table2_median(Some(k))))
             .collect::<Vec<_>>(),
-    )];
-    for v in &s.variants {
-        series.push((
+    );
+    let line = |v: &VariantResult| {
+        (
             v.variant.id.clone(),
             v.table2
                 .per_k
                 .iter()
                 .map(|k| (k.k, k.stats.median))
-                .collect(),
-        ));
+                .collect::<Vec<_>>(),
+        )
+    };
+    for (stem, combined, what) in [
+        (FIGURES[0], false, "one choice at a time"),
+        (FIGURES[1], true, "combinations, and the defaults"),
+    ] {
+        let mut series = vec![paper_line.clone()];
+        series.extend(
+            s.variants
+                .iter()
+                .enumerate()
+                .filter(|(i, v)| v.variant.combination == combined || (combined && *i == 0))
+                .map(|(_, v)| line(v)),
+        );
+        plot::lines(
+            &out.join(stem),
+            &format!("Table 2 (stochastic, RPL 1.2, 1 s): median MSE vs k, {what}"),
+            "k",
+            "median MSE",
+            &series,
+            &[],
+        )?;
     }
-    plot::lines(
-        &out.join(FIGURE),
-        "Table 2 (stochastic, RPL 1.2, 1 s): median MSE vs constant k, per variant",
-        "k",
-        "median MSE",
-        &series,
-        &[],
-    )?;
-    Ok(FIGURE.to_string())
+    Ok(FIGURES.map(String::from))
 }
 
 fn yes(b: bool) -> &'static str {
@@ -120,7 +140,7 @@ fn ids(vs: &[&VariantResult]) -> String {
 }
 
 /// The markdown of `sensitivity.md`.
-pub(super) fn render(s: &SensitivitySummary, figure: &str) -> String {
+pub(super) fn render(s: &SensitivitySummary, figures: &[String; 2]) -> String {
     let mut md = String::new();
     let w = &mut md;
     let _ = writeln!(
@@ -230,10 +250,14 @@ pub(super) fn render(s: &SensitivitySummary, figure: &str) -> String {
 
     // Table 2 medians per k.
     let _ = writeln!(w, "### Table 2 medians per variant\n");
+    let [single, combined] = figures;
     let _ = writeln!(
         w,
-        "Median episode MSE, stochastic, RPL 1.2, 1 s. Figure: [{figure}.png]({figure}.png) \
-         ([SVG]({figure}.svg)).\n\n![Table 2 median vs k per variant]({figure}.png)\n"
+        "Median episode MSE, stochastic, RPL 1.2, 1 s. Figures: one choice at a time \
+         [{single}.png]({single}.png) ([SVG]({single}.svg)), combinations \
+         [{combined}.png]({combined}.png) ([SVG]({combined}.svg)).\n\n\
+         ![Table 2 median vs k, one choice at a time]({single}.png)\n\n\
+         ![Table 2 median vs k, combinations]({combined}.png)\n"
     );
     let mut header = String::from("| variant | baseline |");
     let mut sep = String::from("|---|---|");
@@ -422,6 +446,22 @@ fn statement(s: &SensitivitySummary) -> String {
             shape
                 .iter()
                 .map(|v| format!("`{}` {:.2}x", v.variant.id, v.k_trend))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let late = |v: &VariantResult| {
+            v.table2.k(3.0).map_or(f64::NAN, |s| s.median)
+                / v.table2.k(7.0).map_or(f64::NAN, |s| s.median)
+        };
+        let _ = writeln!(
+            out,
+            "\nHow the fall is spread: the paper's median keeps falling after k = 3 \
+             (median(k = 3) / median(k = 7) = {:.2}); in {} it is {}.",
+            paper_table2_median(Some(3.0)) / paper_table2_median(Some(7.0)),
+            ids(&shape),
+            shape
+                .iter()
+                .map(|v| format!("{:.2}", late(v)))
                 .collect::<Vec<_>>()
                 .join(", ")
         );
