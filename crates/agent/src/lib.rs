@@ -99,5 +99,5 @@ pub use feeder::{
 };
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};
-pub use spec::EnvSpec;
+pub use spec::{EnvSpec, FmuInterface};
 pub use stats::Stats;

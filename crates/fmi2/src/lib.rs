@@ -1,10 +1,15 @@
-//! Load and step any FMI 2.0 Co-Simulation FMU on Linux x86-64.
+//! Load and drive any FMI 2.0 FMU on Linux x86-64, through either
+//! interface.
 //!
 //! Two levels, as in fmpy: one call that runs a whole simulation
 //! ([`simulate`], [`simulate_streaming`]: options in, rows out, see
 //! [`simulation`]), over a faithful, phase-checked FMI layer ([`Fmu`],
-//! [`CoSimulationInstance`]). [`FmuArchive`] and [`validate_fmu`] read and
-//! check an FMU without loading its code.
+//! [`CoSimulationInstance`], [`ModelExchangeInstance`]). [`FmuArchive`] and
+//! [`validate_fmu`] read and check an FMU without loading its code.
+//! [`Stepper`] is the communication-step surface every loop drives: a
+//! Co-Simulation instance is one; a Model Exchange instance becomes one
+//! through the `me-driver` crate's integrator (kept out of this crate, the
+//! faithful FMI layer).
 //!
 //! ```no_run
 //! # fn main() -> Result<(), fmi2::SimulationError> {
@@ -108,6 +113,7 @@ mod instance;
 mod logging;
 pub mod model_description;
 pub mod simulation;
+mod stepper;
 mod validate;
 mod value;
 
@@ -116,19 +122,24 @@ pub use error::{Fmi2Error, Fmi2Status, Phase};
 #[cfg(feature = "bench-internals")]
 #[doc(hidden)]
 pub use ffi::RawDirect;
-pub use ffi::{FmuState, StatusKind};
+pub use ffi::{EventInfo, FmuState, Interface, StatusKind};
 pub use fmu::{Fmu, InstanceOptions, PLATFORM};
 pub use fmu_archive::FmuArchive;
 pub use input::{InputError, InputTable, Interpolation};
-pub use instance::{CoSimulationInstance, StepOutcome};
+pub use instance::{
+    CoSimulation as CoSimulationKind, CoSimulationInstance, CompletedStep, Instance, InterfaceKind,
+    ModelExchange as ModelExchangeKind, ModelExchangeInstance, StepOutcome,
+};
 pub use logging::{CallLogger, LogRecord, MessageHandler, COLLECT_CAPACITY, RECENT_CAPACITY};
 pub use model_description::{
     Causality, CoSimulation, DefaultExperiment, Initial, ModelDescription, ModelExchange,
     ModelStructure, Problem, ScalarVariable, Variability, VariableKind, VariableType,
 };
+pub use simulation::{declared_interfaces, default_interface};
 pub use simulation::{
     simulate, simulate_fmu, simulate_streaming, CsvRecorder, Recorder, SimulationEnd,
     SimulationError, SimulationOptions, SimulationPlan, SimulationResult, SimulationSummary,
 };
+pub use stepper::Stepper;
 pub use validate::{smoke_test, validate_fmu, SmokeCall, SmokeTest};
 pub use value::{Value, ValueError};
