@@ -411,7 +411,22 @@ impl EnvConfig {
             s.resample.insert(U_KEY.to_string(), every);
         }
         s.action[0].values = self.actions.clone();
-        s.observation[0].levels = Some(self.rpl.levels().into_iter().map(scale).collect());
+        // The observation ranges (the Python module's Box) are powers too:
+        // scaled like the references, then P_ref's widened to its levels.
+        let levels: Vec<f64> = self.rpl.levels().into_iter().map(scale).collect();
+        for o in &mut s.observation {
+            if let Some([lo, hi]) = &mut o.range {
+                *lo = scale(*lo);
+                *hi = scale(*hi);
+            }
+        }
+        if let Some([lo, hi]) = &mut s.observation[0].range {
+            for &l in &levels {
+                *lo = lo.min(l);
+                *hi = hi.max(l);
+            }
+        }
+        s.observation[0].levels = Some(levels);
         if n_tcl != PAPER_TCLS {
             s.observation[1].history_bins = Some(bin_spec(&history_binning(n_tcl)));
         }
@@ -460,6 +475,17 @@ mod tests {
         assert_eq!(det.parameters["tcl*.theta_a"], ParamValue::Number(30.0));
         assert_eq!(det.parameters["t_ref_step"], ParamValue::Number(100.0));
         assert_eq!(det.observation[0].levels, Some(vec![1.4, 1.1]));
+        let high = EnvConfig {
+            rpl: RplProfile::Constant { height: 5.0 },
+            ..EnvConfig::default()
+        }
+        .to_spec(0, &Binning::default())
+        .unwrap();
+        assert_eq!(
+            high.observation[0].range,
+            Some([0.0, 5.0]),
+            "range covers the RPL"
+        );
     }
 
     #[test]
@@ -487,6 +513,8 @@ mod tests {
         // the time of the step is not a power
         assert_eq!(num(&big, "t_ref_step"), num(&paper, "t_ref_step"));
         assert_eq!(big.observation[0].levels, Some(vec![14.0, 11.0]));
+        assert_eq!(big.observation[0].range, Some([0.0, 40.0]));
+        assert_eq!(big.observation[1].range, Some([0.0, 40.0]));
         assert_eq!(
             big.observation[1].bins,
             Some(BinSpec::EqualWidth {
