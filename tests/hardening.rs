@@ -578,7 +578,12 @@ fn outside_the_project_the_feeder_is_exported_from_the_built_in_source_into_the_
     let source = std::fs::read_dir(cache.join("sources"))
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("TCLGrid-"))
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("TCLGrid-")
+        })
         .expect("the feeder source in the cache");
     assert_eq!(
         std::fs::read_to_string(source).unwrap(),

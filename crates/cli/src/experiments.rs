@@ -154,6 +154,30 @@ impl Progress for Quiet {
     }
 }
 
+#[derive(Args)]
+pub struct SensitivityArgs {
+    #[arg(long, default_value = "results/sensitivity")]
+    pub out: PathBuf,
+    /// The paper's quick-mode episode counts (for CI).
+    #[arg(long)]
+    pub quick: bool,
+    #[arg(long, default_value_t = 2020)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Reuse every finished episode of the same study found in --out.
+    #[arg(long, conflicts_with = "overwrite")]
+    pub resume: bool,
+    /// Replace a previous run in --out.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Run even when an experiment's size looks absurd.
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 /// Progress bars with episodes/s and ETA.
 struct Bars {
     bar: std::sync::Mutex<Option<ProgressBar>>,
@@ -555,6 +579,36 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         println!(
             "report: {} ({:.1} s)",
             args.out.join("report.md").display(),
+            summary.total_wall_time_s
+        );
+    }
+    Ok(())
+}
+
+/// `tclrl sensitivity`: always on the native model (two of the variants,
+/// `u` re-drawn during a run and the tap changer, exist only there).
+pub fn sensitivity(args: &SensitivityArgs) -> Result<()> {
+    let n_tcl = agent::PAPER_TCLS;
+    let factory =
+        move || -> Result<Box<dyn Simulator>, SimError> { Ok(Box::new(NativeFeeder::new(n_tcl))) };
+    let bars = Bars::new();
+    let opts = paper::SensitivityOptions {
+        quick: args.quick,
+        seed: args.seed,
+        threads: args.threads,
+        out_dir: args.out.clone(),
+        backend: BackendKind::Native.to_string(),
+        mode: mode(args.resume, args.overwrite),
+        force: args.force,
+        simulator: native_identity(n_tcl),
+    };
+    let progress: &dyn Progress = if args.quiet { &Quiet } else { &bars };
+    let summary = paper::sensitivity(&opts, &factory, progress)
+        .context("the sensitivity study on the native backend")?;
+    if !args.quiet {
+        println!(
+            "report: {} ({:.1} s)",
+            args.out.join("sensitivity.md").display(),
             summary.total_wall_time_s
         );
     }
