@@ -33,8 +33,10 @@ def test_unknown_settings_and_backends_get_suggestions():
         tclrl.FeederEnv(dt=3.0, length=10.0)
 
 
-def test_an_fmu_failure_names_the_time_and_the_fmus_log_lines_as_the_cli_does(tclrl_bin, feeder_fmu):
-    env = tclrl.FeederEnv(backend="fmu", fmu=feeder_fmu, parameters={"T_v": 0.0})
+def test_an_fmu_failure_names_the_time_and_the_fmus_log_lines_as_the_cli_does(tclrl_bin, feeder_fmu, tmp_path):
+    # An ambient temperature the FMU's solver cannot follow (settings that
+    # make no physical sense, such as T_v = 0, are refused before any run).
+    env = tclrl.FeederEnv(backend="fmu", fmu=feeder_fmu, parameters={"theta_a": 1e300})
     env.reset(seed=0)
     with pytest.raises(tclrl.SimulationError) as e:
         env.step(0)
@@ -45,7 +47,7 @@ def test_an_fmu_failure_names_the_time_and_the_fmus_log_lines_as_the_cli_does(tc
         env.step(0)
     cli = run_cli(
         tclrl_bin, "baseline", "--backend", "fmu", "--fmu", feeder_fmu, "--set", "episodes=1",
-        "--set", "env.parameters.T_v=0", "--quiet", "--out", "/nonexistent/never", check=False,
+        "--set", "env.parameters.theta_a=1e300", "--quiet", "--out", str(tmp_path / "run"), check=False,
     )
     assert message in cli.stderr, cli.stderr
 

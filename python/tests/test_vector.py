@@ -48,7 +48,9 @@ def test_sub_environments_replay_the_single_environments_episodes():
 
 
 def test_errors_name_the_sub_environment_and_reset_it_next(feeder_fmu):
-    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=feeder_fmu, parameters={"T_v": 0.0}), 2)
+    # An ambient temperature the FMU's solver cannot follow (settings that
+    # make no physical sense, such as T_v = 0, are refused before any run).
+    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=feeder_fmu, parameters={"theta_a": 1e300}), 2)
     venv.reset(seed=0)
     with pytest.raises(tclrl.SimulationError, match=r"(?s)sub-environment 0: .*step size 0 too small"):
         venv.step([0, 0])
