@@ -279,93 +279,63 @@ pub trait Simulator: Send {
     fn restore_snapshot(&mut self) -> Result<(), SimError>;
 }
 
-/// A borrowed simulator is a simulator: workers lend theirs to each task.
-impl<S: Simulator + ?Sized> Simulator for &mut S {
-    fn model_name(&self) -> &str {
-        (**self).model_name()
-    }
-    fn variables(&self) -> &VariableTable {
-        (**self).variables()
-    }
-    fn capabilities(&self) -> Capabilities {
-        (**self).capabilities()
-    }
-    #[inline]
-    fn set(&mut self, ids: &[VarId], values: &[f64]) -> Result<(), SimError> {
-        (**self).set(ids, values)
-    }
-    #[inline]
-    fn get(&mut self, ids: &[VarId], out: &mut [f64]) -> Result<(), SimError> {
-        (**self).get(ids, out)
-    }
-    fn initialize(&mut self, start_time: f64) -> Result<(), SimError> {
-        (**self).initialize(start_time)
-    }
-    #[inline]
-    fn step(&mut self, h: f64) -> Result<StepOutcome, SimError> {
-        (**self).step(h)
-    }
-    #[inline]
-    fn time(&self) -> f64 {
-        (**self).time()
-    }
-    fn reset(&mut self) -> Result<(), SimError> {
-        (**self).reset()
-    }
-    fn reinstantiate(&mut self) -> Result<(), SimError> {
-        (**self).reinstantiate()
-    }
-    fn save_snapshot(&mut self) -> Result<(), SimError> {
-        (**self).save_snapshot()
-    }
-    fn restore_snapshot(&mut self) -> Result<(), SimError> {
-        (**self).restore_snapshot()
-    }
+/// `Simulator` for a pointer to one, every method forwarded.
+macro_rules! forward_simulator {
+    ($(#[$doc:meta])* $ptr:ty) => {
+        $(#[$doc])*
+        impl<S: Simulator + ?Sized> Simulator for $ptr {
+            fn model_name(&self) -> &str {
+                (**self).model_name()
+            }
+            fn variables(&self) -> &VariableTable {
+                (**self).variables()
+            }
+            fn capabilities(&self) -> Capabilities {
+                (**self).capabilities()
+            }
+            #[inline]
+            fn set(&mut self, ids: &[VarId], values: &[f64]) -> Result<(), SimError> {
+                (**self).set(ids, values)
+            }
+            #[inline]
+            fn get(&mut self, ids: &[VarId], out: &mut [f64]) -> Result<(), SimError> {
+                (**self).get(ids, out)
+            }
+            fn initialize(&mut self, start_time: f64) -> Result<(), SimError> {
+                (**self).initialize(start_time)
+            }
+            #[inline]
+            fn step(&mut self, h: f64) -> Result<StepOutcome, SimError> {
+                (**self).step(h)
+            }
+            #[inline]
+            fn time(&self) -> f64 {
+                (**self).time()
+            }
+            fn reset(&mut self) -> Result<(), SimError> {
+                (**self).reset()
+            }
+            fn reinstantiate(&mut self) -> Result<(), SimError> {
+                (**self).reinstantiate()
+            }
+            fn save_snapshot(&mut self) -> Result<(), SimError> {
+                (**self).save_snapshot()
+            }
+            fn restore_snapshot(&mut self) -> Result<(), SimError> {
+                (**self).restore_snapshot()
+            }
+        }
+    };
 }
 
-/// A boxed simulator is a simulator (factories hand out `Box<dyn Simulator>`).
-impl<S: Simulator + ?Sized> Simulator for Box<S> {
-    fn model_name(&self) -> &str {
-        (**self).model_name()
-    }
-    fn variables(&self) -> &VariableTable {
-        (**self).variables()
-    }
-    fn capabilities(&self) -> Capabilities {
-        (**self).capabilities()
-    }
-    #[inline]
-    fn set(&mut self, ids: &[VarId], values: &[f64]) -> Result<(), SimError> {
-        (**self).set(ids, values)
-    }
-    #[inline]
-    fn get(&mut self, ids: &[VarId], out: &mut [f64]) -> Result<(), SimError> {
-        (**self).get(ids, out)
-    }
-    fn initialize(&mut self, start_time: f64) -> Result<(), SimError> {
-        (**self).initialize(start_time)
-    }
-    #[inline]
-    fn step(&mut self, h: f64) -> Result<StepOutcome, SimError> {
-        (**self).step(h)
-    }
-    #[inline]
-    fn time(&self) -> f64 {
-        (**self).time()
-    }
-    fn reset(&mut self) -> Result<(), SimError> {
-        (**self).reset()
-    }
-    fn reinstantiate(&mut self) -> Result<(), SimError> {
-        (**self).reinstantiate()
-    }
-    fn save_snapshot(&mut self) -> Result<(), SimError> {
-        (**self).save_snapshot()
-    }
-    fn restore_snapshot(&mut self) -> Result<(), SimError> {
-        (**self).restore_snapshot()
-    }
-}
+forward_simulator!(
+    /// A borrowed simulator is a simulator: workers lend theirs to each task.
+    &mut S
+);
+forward_simulator!(
+    /// A boxed simulator is a simulator (factories hand out `Box<dyn Simulator>`).
+    Box<S>
+);
 
 #[cfg(test)]
 mod tests {
