@@ -52,17 +52,8 @@ pub struct ExperimentArgs {
     /// Output directory (default: results/<command>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Continue the run found in --out: every episode it finished is
-    /// reused (only if it is the very same run: configuration, seeds,
-    /// model and tclrl version; otherwise the differences are shown).
-    #[arg(long, conflicts_with = "overwrite")]
-    pub resume: bool,
-    /// Replace what --out holds (another run, or files not made by tclrl).
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Run even when the run's size (steps, memory) looks absurd.
-    #[arg(long)]
-    pub force: bool,
+    #[command(flatten)]
+    pub run_dir: RunDirArgs,
     /// Any config field, as a dotted key and a TOML value:
     /// --set env.dt=5 --set env.init='"deterministic"' --set repeats=2
     #[arg(long = "set", value_parser = crate::parse_assignment)]
@@ -93,28 +84,39 @@ pub struct ReproduceArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Continue the reproduction found in --out, reusing every finished
-    /// episode (only of the very same reproduction).
-    #[arg(long, conflicts_with = "overwrite")]
-    pub resume: bool,
-    /// Replace what --out holds (another reproduction, or other files).
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Run even when an experiment's size looks absurd.
-    #[arg(long)]
-    pub force: bool,
+    #[command(flatten)]
+    pub run_dir: RunDirArgs,
     #[arg(long, short)]
     pub quiet: bool,
     #[command(flatten)]
     pub isolation: crate::isolation::IsolationArgs,
 }
 
-/// The run-directory mode of `--resume` / `--overwrite`.
-fn mode(resume: bool, overwrite: bool) -> agent::Mode {
-    match (resume, overwrite) {
-        (true, _) => agent::Mode::Resume,
-        (_, true) => agent::Mode::Overwrite,
-        _ => agent::Mode::Fresh,
+/// How a command treats what its `--out` holds: the same three flags on
+/// every command that writes a run directory.
+#[derive(Args)]
+pub struct RunDirArgs {
+    /// Continue the run found in --out: every episode it finished is
+    /// reused (only if it is the very same run: configuration, seeds,
+    /// model and tclrl version; otherwise the differences are shown).
+    #[arg(long, conflicts_with = "overwrite")]
+    pub resume: bool,
+    /// Replace what --out holds (another run, or files not made by tclrl).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Run even when the run's size (steps, memory) looks absurd.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl RunDirArgs {
+    /// The run-directory mode of `--resume` / `--overwrite`.
+    fn mode(&self) -> agent::Mode {
+        match (self.resume, self.overwrite) {
+            (true, _) => agent::Mode::Resume,
+            (_, true) => agent::Mode::Overwrite,
+            _ => agent::Mode::Fresh,
+        }
     }
 }
 
@@ -165,15 +167,8 @@ pub struct SensitivityArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Reuse every finished episode of the same study found in --out.
-    #[arg(long, conflicts_with = "overwrite")]
-    pub resume: bool,
-    /// Replace a previous run in --out.
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Run even when an experiment's size looks absurd.
-    #[arg(long)]
-    pub force: bool,
+    #[command(flatten)]
+    pub run_dir: RunDirArgs,
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -353,8 +348,8 @@ where
         simulator,
         threads: args.threads,
         out_dir: Some(&out),
-        mode: mode(args.resume, args.overwrite),
-        force: args.force,
+        mode: args.run_dir.mode(),
+        force: args.run_dir.force,
         progress: if args.quiet { &Quiet } else { &bars },
     };
     let summary = run(&cfg, &ctx).with_context(|| format!("{name} on the {backend} backend"))?;
@@ -423,8 +418,8 @@ fn run_env_experiment<S>(
         simulator,
         threads: args.threads,
         out_dir: Some(&out),
-        mode: mode(args.resume, args.overwrite),
-        force: args.force,
+        mode: args.run_dir.mode(),
+        force: args.run_dir.force,
         progress: if args.quiet { &Quiet } else { &bars },
     };
     let summary = run(&spec, &ctx)
@@ -568,8 +563,8 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
         threads: args.threads,
         out_dir: args.out.clone(),
         backend: args.backend.to_string(),
-        mode: mode(args.resume, args.overwrite),
-        force: args.force,
+        mode: args.run_dir.mode(),
+        force: args.run_dir.force,
         simulator,
     };
     let progress: &dyn Progress = if args.quiet { &Quiet } else { &bars };
@@ -598,8 +593,8 @@ pub fn sensitivity(args: &SensitivityArgs) -> Result<()> {
         threads: args.threads,
         out_dir: args.out.clone(),
         backend: BackendKind::Native.to_string(),
-        mode: mode(args.resume, args.overwrite),
-        force: args.force,
+        mode: args.run_dir.mode(),
+        force: args.run_dir.force,
         simulator: native_identity(n_tcl),
     };
     let progress: &dyn Progress = if args.quiet { &Quiet } else { &bars };
