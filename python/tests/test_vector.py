@@ -47,6 +47,31 @@ def test_sub_environments_replay_the_single_environments_episodes():
         assert np.array_equal(vobs[1], sobs) and info["seed"][1] == sinfo["seed"]
 
 
+def test_more_sub_environments_than_cores_each_replay_their_single_environment():
+    # Five sub-environments are split into one share per core (the caller's
+    # and the workers'); which thread steps one changes nothing in its numbers.
+    spec = tclrl.feeder_spec(dt=5.0, length=20.0, init="stochastic")
+    venv = tclrl.VectorEnv(spec, 5)
+    singles = [tclrl.FeederEnv(dt=5.0, length=20.0, init="stochastic") for _ in range(5)]
+    rng = np.random.default_rng(3)
+    vobs, _ = venv.reset(seed=100)
+    for i, env in enumerate(singles):
+        sobs, _ = env.reset(seed=100 + i)
+        assert np.array_equal(vobs[i], sobs)
+    for _ in range(12):  # three episodes, with the autoresets between them
+        actions = rng.integers(0, 5, size=5)
+        vobs, vrew, vterm, vtrunc, info = venv.step(actions)
+        for i, env in enumerate(singles):
+            if "_seed" in info and info["_seed"][i]:
+                sobs, sinfo = env.reset()
+                assert info["seed"][i] == sinfo["seed"]
+            else:
+                sobs, srew, sterm, strunc, _ = env.step(int(actions[i]))
+                assert vrew[i] == srew and vterm[i] == sterm and vtrunc[i] == strunc
+            assert np.array_equal(vobs[i], sobs)
+    venv.close()
+
+
 def test_errors_name_the_sub_environment_and_reset_it_next(feeder_fmu):
     # An ambient temperature the FMU's solver cannot follow (settings that
     # make no physical sense, such as T_v = 0, are refused before any run).

@@ -1,11 +1,11 @@
-//! `tclrl._core.VecEnv`: `num_envs` environments stepped together on a
-//! thread pool with the GIL released, with Gymnasium 1.x's default
-//! autoreset (`NEXT_STEP`: the step after an episode's last one resets
-//! that sub-environment and ignores its action). `tclrl.VectorEnv` is the
-//! `gymnasium.vector.VectorEnv` around it.
+//! `tclrl._core.VecEnv`: `num_envs` environments stepped together with the
+//! GIL released, one share of them per core on long-lived threads
+//! ([`lockstep::Crew`]: the calling thread steps share 0), with Gymnasium
+//! 1.x's default autoreset (`NEXT_STEP`: the step after an episode's last
+//! one resets that sub-environment and ignores its action).
+//! `tclrl.VectorEnv` is the `gymnasium.vector.VectorEnv` around it.
 
-use std::sync::{Mutex, OnceLock};
-
+use lockstep::Crew;
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
@@ -15,25 +15,6 @@ use crate::core::{Core, Layout, StepError};
 use crate::env::{layout_dict, training_option};
 use crate::errors::{config_error, no_panic, panic_text, raise, Kind, ResetNeeded};
 use crate::spec::PySpec;
-
-/// One pool for every `VecEnv` of the process, with a worker thread per
-/// core but one: the calling thread steps its own share of the
-/// sub-environments (see [`PyVecEnv::each`]), so a vector step of two
-/// sub-environments on two cores wakes one thread, not two, and the caller
-/// never sleeps while the other core has work.
-fn pool() -> PyResult<&'static rayon::ThreadPool> {
-    static POOL: OnceLock<Result<rayon::ThreadPool, String>> = OnceLock::new();
-    POOL.get_or_init(|| {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(cores.saturating_sub(1).max(1))
-            .thread_name(|i| format!("tclrl-vec-{i}"))
-            .build()
-            .map_err(|e| e.to_string())
-    })
-    .as_ref()
-    .map_err(|e| crate::errors::TclrlError::new_err(format!("thread pool: {e}")))
-}
 
 /// A sub-environment and what its last step produced.
 struct Sub {
@@ -107,91 +88,125 @@ impl Sub {
     }
 }
 
+/// The sub-environments one thread steps: `subs[j]` is sub-environment
+/// `first + j`.
+struct Share {
+    first: usize,
+    subs: Vec<Sub>,
+}
+
+/// What one vector call asks of every sub-environment.
+enum Job {
+    /// One action per sub-environment.
+    Step(Vec<i64>),
+    /// One seed (or none) per sub-environment.
+    Reset(Vec<Option<u64>>),
+}
+
+/// Run `job` on a share; a panic is recorded as that sub-environment's
+/// error. Which thread steps a sub-environment changes nothing in its
+/// numbers.
+fn work(share: &mut Share, job: &Job) {
+    for (j, s) in share.subs.iter_mut().enumerate() {
+        let i = share.first + j;
+        s.guarded(|s| match job {
+            Job::Step(actions) => s.advance(actions[i]),
+            Job::Reset(seeds) => s.reset(seeds[i]),
+        });
+    }
+}
+
 #[pyclass(module = "tclrl._core", name = "VecEnv")]
 pub struct PyVecEnv {
-    /// Never locked (see `PyEnv`).
-    subs: Mutex<Vec<Sub>>,
+    /// `None` once closed.
+    crew: Option<Crew<Share, Job>>,
+    num_envs: usize,
     layout: Layout,
-    closed: bool,
 }
 
 impl PyVecEnv {
-    fn subs(&mut self) -> &mut Vec<Sub> {
-        self.subs.get_mut().unwrap_or_else(|e| e.into_inner())
+    fn crew(&mut self) -> PyResult<&mut Crew<Share, Job>> {
+        self.crew
+            .as_mut()
+            .ok_or_else(|| ResetNeeded::new_err("the vector environment is closed"))
     }
 
-    fn check_open(&self) -> PyResult<()> {
-        if self.closed {
-            Err(ResetNeeded::new_err("the vector environment is closed"))
-        } else {
-            Ok(())
-        }
-    }
-
-    /// Run `f` on every sub-environment without the GIL, split into one
-    /// contiguous share per thread: the first share on the calling thread,
-    /// the others spawned on the pool (`in_place_scope` runs its body here
-    /// and waits for what it spawned). Which thread steps a sub-environment
-    /// changes nothing in its numbers.
-    fn each(&mut self, py: Python<'_>, f: impl Fn(&mut Sub, usize) + Sync) -> PyResult<()> {
-        let subs = self.subs.get_mut().unwrap_or_else(|e| e.into_inner());
-        if subs.len() == 1 {
-            py.detach(|| subs[0].guarded(|s| f(s, 0)));
-            return Ok(());
-        }
-        let pool = pool()?;
-        let share = subs.len().div_ceil(pool.current_num_threads() + 1);
-        let f = &f;
-        let run = move |first: usize, part: &mut [Sub]| {
-            for (j, s) in part.iter_mut().enumerate() {
-                s.guarded(|s| f(s, first + j));
-            }
-        };
-        py.detach(|| {
-            let mut shares = subs.chunks_mut(share);
-            let own = shares.next().unwrap_or_default();
-            pool.in_place_scope(|scope| {
-                for (c, part) in shares.enumerate() {
-                    scope.spawn(move |_| run((c + 1) * share, part));
-                }
-                run(0, own);
-            })
+    /// Run `job` on every sub-environment and gather what it produced,
+    /// without the GIL; raise the first sub-environment's error, if any.
+    fn run(&mut self, py: Python<'_>, job: Job) -> PyResult<Outcome> {
+        let crew = self.crew()?;
+        let out = py.detach(|| {
+            crew.run(job);
+            Outcome::gather(crew)
         });
-        Ok(())
+        match &out.error {
+            Some((i, kind, text)) => Err(raise(*kind, format!("sub-environment {i}: {text}"))),
+            None => Ok(out),
+        }
     }
+}
 
-    /// The first sub-environment's error, as its exception.
-    fn first_error(&mut self) -> PyResult<()> {
-        for (i, s) in self.subs().iter().enumerate() {
-            if let Some((kind, text)) = &s.error {
-                return Err(raise(*kind, format!("sub-environment {i}: {text}")));
+/// What a vector call produced, one entry per sub-environment, in order.
+struct Outcome {
+    /// Row-major, `num_envs` x observation size.
+    obs: Vec<f64>,
+    rewards: Vec<f64>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    /// The seed of each reset this call did.
+    reset_seeds: Vec<Option<u64>>,
+    /// The first sub-environment's error: its index, class and message.
+    error: Option<(usize, Kind, String)>,
+}
+
+impl Outcome {
+    /// One pass over the shares (each is locked once).
+    fn gather(crew: &Crew<Share, Job>) -> Outcome {
+        let mut out = Outcome {
+            obs: Vec::new(),
+            rewards: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+            reset_seeds: Vec::new(),
+            error: None,
+        };
+        for share in crew.shares() {
+            for (j, s) in share.subs.iter().enumerate() {
+                out.obs.extend_from_slice(&s.core.obs);
+                out.rewards.push(s.reward);
+                out.terminated.push(s.terminated);
+                out.truncated.push(s.truncated);
+                out.reset_seeds.push(s.reset_seed);
+                if let (None, Some((kind, text))) = (&out.error, &s.error) {
+                    out.error = Some((share.first + j, *kind, text.clone()));
+                }
             }
         }
-        Ok(())
+        out
     }
 
-    fn observations<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let d = self.layout.observation_names.len();
-        let flat: Vec<f64> = self
-            .subs()
-            .iter()
-            .flat_map(|s| s.core.obs.iter().copied())
-            .collect();
-        let a = Array2::from_shape_vec((self.subs().len(), d), flat).expect("n x d values");
-        PyArray2::from_owned_array(py, a)
+    fn observations<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs_size: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let rows = self.rewards.len();
+        let flat = std::mem::take(&mut self.obs);
+        let a = Array2::from_shape_vec((rows, obs_size), flat).map_err(|e| {
+            crate::errors::TclrlError::new_err(format!(
+                "observations of {rows} sub-environments: {e}"
+            ))
+        })?;
+        Ok(PyArray2::from_owned_array(py, a))
     }
 
     /// `{"seed": [...], "_seed": mask}` for the sub-environments reset by
-    /// the last call (empty when none was).
-    fn info<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    /// this call (empty when none was).
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        if self.subs().iter().any(|s| s.reset_seed.is_some()) {
-            let seeds: Vec<u64> = self
-                .subs()
-                .iter()
-                .map(|s| s.reset_seed.unwrap_or(0))
-                .collect();
-            let mask: Vec<bool> = self.subs().iter().map(|s| s.reset_seed.is_some()).collect();
+        if self.reset_seeds.iter().any(Option::is_some) {
+            let seeds: Vec<u64> = self.reset_seeds.iter().map(|s| s.unwrap_or(0)).collect();
+            let mask: Vec<bool> = self.reset_seeds.iter().map(Option::is_some).collect();
             d.set_item("seed", PyArray1::from_vec(py, seeds))?;
             d.set_item("_seed", PyArray1::from_vec(py, mask))?;
         }
@@ -221,29 +236,44 @@ impl PyVecEnv {
             })
         })??;
         let layout = cores[0].layout(spec);
+        let mut subs = cores.into_iter().map(|core| Sub {
+            core,
+            autoreset: false,
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+            reset_seed: None,
+            error: None,
+        });
+        // One share per core (at most one per sub-environment), as even
+        // as possible, in order.
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = cores.clamp(1, num_envs);
+        let shares = (0..threads)
+            .map(|t| {
+                let first = t * num_envs / threads;
+                let end = (t + 1) * num_envs / threads;
+                Share {
+                    first,
+                    subs: subs.by_ref().take(end - first).collect(),
+                }
+            })
+            .collect();
+        let crew = Crew::new(shares, work, "tclrl-vec").map_err(|e| {
+            crate::errors::TclrlError::new_err(format!(
+                "starting the vector environment's threads: {e}"
+            ))
+        })?;
         Ok(PyVecEnv {
-            subs: Mutex::new(
-                cores
-                    .into_iter()
-                    .map(|core| Sub {
-                        core,
-                        autoreset: false,
-                        reward: 0.0,
-                        terminated: false,
-                        truncated: false,
-                        reset_seed: None,
-                        error: None,
-                    })
-                    .collect(),
-            ),
+            crew: Some(crew),
+            num_envs,
             layout,
-            closed: false,
         })
     }
 
     #[getter]
-    fn num_envs(&mut self) -> usize {
-        self.subs().len()
+    fn num_envs(&self) -> usize {
+        self.num_envs
     }
 
     fn layout<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -259,8 +289,8 @@ impl PyVecEnv {
         seeds: Option<Vec<Option<u64>>>,
         options: Option<&Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        self.check_open()?;
-        let n = self.subs().len();
+        let n = self.num_envs;
+        self.crew()?;
         let seeds = seeds.unwrap_or_else(|| vec![None; n]);
         if seeds.len() != n {
             return Err(config_error(format!(
@@ -269,14 +299,15 @@ impl PyVecEnv {
             )));
         }
         if let Some(t) = training_option(options)? {
-            for s in self.subs().iter_mut() {
-                s.core.set_training(t);
+            for mut share in self.crew()?.shares() {
+                for s in share.subs.iter_mut() {
+                    s.core.set_training(t);
+                }
             }
         }
-        self.each(py, |s, i| s.reset(seeds[i]))?;
-        self.first_error()?;
-        let obs = self.observations(py);
-        let info = self.info(py)?;
+        let mut out = self.run(py, Job::Reset(seeds))?;
+        let obs = out.observations(py, self.layout.observation_names.len())?;
+        let info = out.info(py)?;
         PyTuple::new(py, [obs.into_any(), info.into_any()])
     }
 
@@ -287,53 +318,56 @@ impl PyVecEnv {
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        self.check_open()?;
+        self.crew()?;
         let actions: Vec<i64> = match actions.extract::<PyReadonlyArray1<'py, i64>>() {
             Ok(a) => a.as_slice()?.to_vec(),
             Err(_) => actions.extract()?,
         };
-        let n = self.subs().len();
+        let n = self.num_envs;
         if actions.len() != n {
             return Err(config_error(format!(
                 "{} actions for {n} sub-environments",
                 actions.len()
             )));
         }
-        self.each(py, |s, i| s.advance(actions[i]))?;
-        self.first_error()?;
-        let obs = self.observations(py);
-        let rewards: Vec<f64> = self.subs().iter().map(|s| s.reward).collect();
-        let term: Vec<bool> = self.subs().iter().map(|s| s.terminated).collect();
-        let trunc: Vec<bool> = self.subs().iter().map(|s| s.truncated).collect();
-        let info = self.info(py)?;
+        let mut out = self.run(py, Job::Step(actions))?;
+        let obs = out.observations(py, self.layout.observation_names.len())?;
+        let info = out.info(py)?;
         PyTuple::new(
             py,
             [
                 obs.into_any(),
-                PyArray1::from_vec(py, rewards).into_any(),
-                PyArray1::from_vec(py, term).into_any(),
-                PyArray1::from_vec(py, trunc).into_any(),
+                PyArray1::from_vec(py, out.rewards).into_any(),
+                PyArray1::from_vec(py, out.terminated).into_any(),
+                PyArray1::from_vec(py, out.truncated).into_any(),
                 info.into_any(),
             ],
         )
     }
 
     /// Metric of each sub-environment's current episode.
-    fn metrics<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(
-            py,
-            self.subs().iter().map(|s| s.core.env.metric()).collect(),
-        )
+    fn metrics<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let metrics: Vec<f64> = match &self.crew {
+            Some(crew) => crew
+                .shares()
+                .iter()
+                .flat_map(|s| s.subs.iter().map(|s| s.core.env.metric()))
+                .collect(),
+            None => Vec::new(),
+        };
+        PyArray1::from_vec(py, metrics)
     }
 
     /// Free every model instance; further calls raise.
-    fn close(&mut self) {
-        self.subs().clear();
-        self.closed = true;
+    fn close(&mut self, py: Python<'_>) {
+        if let Some(crew) = self.crew.take() {
+            // Joining the threads needs no GIL.
+            py.detach(|| drop(crew));
+        }
     }
 
     #[getter]
     fn closed(&self) -> bool {
-        self.closed
+        self.crew.is_none()
     }
 }
