@@ -642,6 +642,21 @@ fn ended(pid: &str) -> bool {
     }
 }
 
+/// This process's ignored-signals mask, for the message of a test that
+/// needs SIGINT delivered.
+fn sigint_disposition() -> String {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let ignored = status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigIgn:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok());
+    match ignored {
+        Some(mask) if mask & (1 << 1) != 0 => "SIGINT is ignored (SigIgn has bit 2 set)".into(),
+        Some(_) => "SIGINT is not ignored".into(),
+        None => "signal mask unknown".into(),
+    }
+}
+
 #[test]
 fn ctrl_c_during_a_hung_fmu_call_ends_the_worker_and_leaves_nothing_in_the_temp_dir() {
     let home = tempfile::tempdir().unwrap();
@@ -677,7 +692,22 @@ fn ctrl_c_during_a_hung_fmu_call_ends_the_worker_and_leaves_nothing_in_the_temp_
     let kill = Command::new("kill").args(["-INT", &pid]).status().unwrap();
     assert!(kill.success());
     use std::os::unix::process::ExitStatusExt;
-    assert_eq!(child.wait().unwrap().signal(), Some(2));
+    let started = std::time::Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if started.elapsed() > std::time::Duration::from_secs(20) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            panic!(
+                "tclrl did not end on SIGINT within 20 s (SIGINT is ignored by a process started in the background by a non-interactive shell, and that is inherited: this test's {})",
+                sigint_disposition()
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert_eq!(status.signal(), Some(2));
     let started = std::time::Instant::now();
     while !ended(&workers[0]) {
         assert!(
