@@ -39,6 +39,7 @@ typedef struct {
     int need_restart; /* k1 must be recomputed (start, event, input change) */
     int dirty;        /* a variable was set: derived values must be recomputed */
     int inputs_changed;
+    int params_changed; /* a tunable parameter changed after initialisation */
     int event_mode; /* Model Exchange: in Event Mode (else Continuous-Time Mode) */
     int events_at_same_time;
     long n_steps, n_rejected, n_events, n_rhs;
@@ -189,6 +190,10 @@ static fmi2Status event_iteration(Instance *c, int initial) {
     int it, k, n = info->n_states;
     ModelData *m = &c->md;
     m->time = c->s.time;
+    if (c->s.params_changed) {
+        fmu_model_parameters(m);
+        c->s.params_changed = 0;
+    }
     if (!initial && n > 0) memcpy(m->r, c->x, (size_t)n * sizeof(double));
     copy_values(c, c->ev_r, c->ev_b, c->ev_i);
     for (it = 0; it < MAX_EVENT_ITERATIONS; it++) {
@@ -233,6 +238,12 @@ static fmi2Status refresh(Instance *c) {
     if (!c->s.dirty) return fmi2OK;
     if (c->s.phase == PH_INSTANTIATED || c->s.phase == PH_INIT) return initial_refresh(c);
     c->md.time = c->s.time;
+    if (c->s.params_changed) {
+        /* a tunable parameter changed: the next step (CS) or
+         * fmi2NewDiscreteStates (ME) runs the event iteration */
+        fmu_model_parameters(&c->md);
+        c->s.params_changed = 0;
+    }
     if (info->n_states > 0)
         memcpy(c->md.r, c->x, (size_t)info->n_states * sizeof(double));
     fmu_model_eval(&c->md);
@@ -842,6 +853,9 @@ static int settable(const Instance *c, unsigned char rule) {
     int ph = c->s.phase;
     if (rule == FMU_SET_ALWAYS) return ph == PH_INSTANTIATED || ph == PH_INIT || ph == PH_STEP;
     if (rule == FMU_SET_BEFORE_INIT) return ph == PH_INSTANTIATED || ph == PH_INIT;
+    if (rule == FMU_SET_TUNABLE)
+        return ph == PH_INSTANTIATED || ph == PH_INIT ||
+               (ph == PH_STEP && (!c->model_exchange || c->s.event_mode));
     return 0;
 }
 
@@ -855,8 +869,9 @@ static fmi2Status check_set(Instance *c, const char *func, const void *vr, size_
 }
 
 static fmi2Status set_rejected(Instance *c, const char *func, const char *name) {
-    LOG_ERROR(c, "%s: variable %s cannot be set in this phase (only inputs after "
-                 "initialisation; calculated variables never)",
+    LOG_ERROR(c, "%s: variable %s cannot be set in this phase (only inputs and tunable "
+                 "parameters after initialisation, tunable parameters in Event Mode only; "
+                 "calculated variables never)",
               func, name);
     return fmi2Error;
 }
@@ -878,7 +893,10 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
         if (!(c->md.r[v] == value[k])) {
             c->md.r[v] = value[k];
             c->s.dirty = 1;
-            if (c->s.phase == PH_STEP) c->s.inputs_changed = 1;
+            if (c->s.phase == PH_STEP) {
+                c->s.inputs_changed = 1;
+                if (info->real_set[v] == FMU_SET_TUNABLE) c->s.params_changed = 1;
+            }
         }
     }
     return fmi2OK;

@@ -15,7 +15,9 @@
 enum {
     FMU_SET_NEVER = 0,       /* calculated: algebraics, derivatives, calculated starts */
     FMU_SET_BEFORE_INIT = 1, /* initial="exact": Instantiated and Initialization Mode */
-    FMU_SET_ALWAYS = 2       /* inputs */
+    FMU_SET_ALWAYS = 2,      /* inputs */
+    FMU_SET_TUNABLE = 3      /* tunable parameters: before initialisation, between
+                              * communication steps (CS) and in Event Mode (ME) */
 };
 
 /* The model's variables; every array is owned by the instance. */
@@ -29,7 +31,7 @@ typedef struct {
     int *pre_i;
     int *rel;  /* frozen relation values, one per event indicator */
     int *cond; /* last value of every when-branch condition (edge detection) */
-    double *cp; /* parameter-only subexpressions, computed by fmu_model_initial */
+    double *cp; /* parameter-only subexpressions, computed by fmu_model_parameters */
     double *dx; /* where fmu_model_eval writes der(states): r + n_states, except
                  * while the solver evaluates a stage into its own vector */
 } ModelData;
@@ -69,8 +71,10 @@ typedef struct {
 FMU_INTERNAL extern const ModelInfo fmu_model_info;
 /* Default (literal) start values; everything else is zero on entry. */
 FMU_INTERNAL void fmu_model_defaults(ModelData *m);
-/* Calculated parameters, the parameter-only subexpressions (cp) and
- * calculated start values of states/discretes. */
+/* Calculated parameters and the parameter-only subexpressions (cp): at
+ * initialisation and again after a tunable parameter changed. */
+FMU_INTERNAL void fmu_model_parameters(ModelData *m);
+/* fmu_model_parameters, then calculated start values of states/discretes. */
 FMU_INTERNAL void fmu_model_initial(ModelData *m);
 /* Assignments then derivatives, with relations frozen at m->rel. */
 FMU_INTERNAL void fmu_model_eval(ModelData *m);

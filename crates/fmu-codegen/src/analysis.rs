@@ -164,6 +164,10 @@ pub(crate) struct Analysis {
     pub n_int: usize,
     /// Calculated parameters in evaluation order.
     pub calculated_parameters: Vec<VarId>,
+    /// Per variable: a parameter that may change between communication
+    /// steps (`variability="tunable"`, see [`tunable_parameters`]); for a
+    /// calculated parameter: one that depends on such a parameter.
+    pub tunable: Vec<bool>,
     pub relations: Relations,
     /// Per relation: which changes of its value need no event (bit
     /// [`QUIET_FALL`]: true -> false, bit [`QUIET_RISE`]: false -> true).
@@ -408,6 +412,8 @@ pub(crate) fn analyse(model: &Model) -> Result<Analysis, CodegenError> {
         }
     }
 
+    let tunable = tunable_parameters(model, &start);
+
     // Relations (event indicators), deduplicated.
     let mut relations = Relations::default();
     for asg in &model.assignments {
@@ -432,9 +438,72 @@ pub(crate) fn analyse(model: &Model) -> Result<Analysis, CodegenError> {
         n_bool: next_bool,
         n_int: next_int,
         calculated_parameters,
+        tunable,
         relations,
         quiet,
     })
+}
+
+/// Which parameters are tunable (our choice, docs/model.md "Tunable
+/// parameters"): every Real parameter with a literal value (initial="exact")
+/// that no start value of a state or discrete variable reads, directly or
+/// through calculated parameters. Those start values are consumed once, at
+/// initialisation, so a parameter they read is structural and stays fixed;
+/// everything else a parameter feeds (equations, relations, hoisted
+/// subexpressions, calculated parameters) is re-evaluated when it changes.
+/// Integer and Boolean parameters stay fixed (in our models they size arrays
+/// or set initial switch states). A calculated parameter is marked tunable
+/// when it depends on a tunable parameter (FMI: it then changes with it).
+fn tunable_parameters(model: &Model, start: &[Start]) -> Vec<bool> {
+    let vars = &model.variables;
+    // structural[i]: read by a start value of a state or discrete variable
+    let mut structural = vec![false; vars.len()];
+    let mut todo: Vec<VarId> = Vec::new();
+    for v in vars {
+        if matches!(v.kind, VarKind::State | VarKind::Discrete) {
+            if let Some(e) = &v.start {
+                e.for_each_var(&mut |d| todo.push(d));
+            }
+        }
+    }
+    while let Some(d) = todo.pop() {
+        if std::mem::replace(&mut structural[d.0], true) {
+            continue;
+        }
+        if let Some(e) = &vars[d.0].start {
+            e.for_each_var(&mut |dd| todo.push(dd));
+        }
+    }
+    let mut tunable: Vec<bool> = vars
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.kind == VarKind::Parameter
+                && v.ty == ScalarType::Real
+                && matches!(start[i], Start::Exact(_))
+                && !structural[i]
+        })
+        .collect();
+    // calculated parameters depending on a tunable one (fixpoint: chains)
+    loop {
+        let mut changed = false;
+        for (i, v) in vars.iter().enumerate() {
+            if v.kind != VarKind::Parameter || start[i] != Start::Calculated || tunable[i] {
+                continue;
+            }
+            let mut reads_tunable = false;
+            if let Some(e) = &v.start {
+                e.for_each_var(&mut |d| reads_tunable |= tunable[d.0]);
+            }
+            if reads_tunable {
+                tunable[i] = true;
+                changed = true;
+            }
+        }
+        if !changed {
+            return tunable;
+        }
+    }
 }
 
 /// Which value changes of each relation need no event (see [`QUIET_FALL`],

@@ -65,9 +65,9 @@ struct Gen<'a> {
     model: &'a Model,
     an: &'a Analysis,
     /// Parameter-only subexpressions of continuous-time code, by their C
-    /// text: computed once in `fmu_model_initial` into `CP[i]` instead of at
-    /// every right-hand side evaluation (parameters cannot change after
-    /// initialisation; the same operations give the same bits).
+    /// text: computed by `fmu_model_parameters` (at initialisation and after
+    /// a tunable parameter changed) into `CP[i]` instead of at every
+    /// right-hand side evaluation (the same operations give the same bits).
     hoisted: HashMap<String, usize>,
     /// The [`Expr::Sum`] nodes of the statement being generated (by address)
     /// and the slot `S[k]` their value is accumulated in by the statements
@@ -514,6 +514,7 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
         let vr = an.vr[i] as usize;
         let rule = match (v.kind, an.start[i]) {
             (VarKind::Input, _) => 2u8,
+            (VarKind::Parameter, Start::Exact(_)) if an.tunable[i] => 3,
             (_, Start::Exact(_)) => 1,
             _ => 0,
         };
@@ -633,7 +634,9 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
         "",
     );
 
-    // Initial: calculated parameters, then calculated starts.
+    // Parameters: calculated parameters, then the hoisted subexpressions;
+    // at initialisation and again after a tunable parameter changed (the
+    // same statements, so the same bits for the same parameter values).
     let mut body = Body::new(roll);
     for p in &an.calculated_parameters {
         if let Some(e) = &vars[p.0].start {
@@ -643,6 +646,18 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
     for (i, text) in &hoisted {
         body.push(format!("m->cp[{i}] = {text};"));
     }
+    function(
+        &mut o,
+        "FMU_INTERNAL void fmu_model_parameters(ModelData *m) {\n",
+        PROLOGUE,
+        &g,
+        &body,
+        "",
+    );
+
+    // Initial: the parameters above, then calculated starts.
+    let mut body = Body::new(roll);
+    body.push("fmu_model_parameters(m);".to_string());
     for (i, v) in vars.iter().enumerate() {
         if v.kind != VarKind::Parameter && an.start[i] == Start::Calculated {
             if let Some(e) = &v.start {

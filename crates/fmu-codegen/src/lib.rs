@@ -90,12 +90,35 @@
 //! runs the whole event iteration above in one call; events never change
 //! the states; there are no time or step events.
 //!
+//! # Tunable parameters
+//!
+//! Our choice of which parameters may change between communication steps
+//! (`variability="tunable"`): every Real parameter with a literal value
+//! (`initial="exact"`) that no start value of a state or discrete variable
+//! reads, directly or through calculated parameters. Start values are
+//! consumed once, at initialisation, so the parameters they read are
+//! structural and stay `fixed`, as do Integer and Boolean parameters (array
+//! sizes, initial switch states). A calculated parameter that depends on a
+//! tunable one is declared tunable too (it changes with it; it is never set).
+//! A tunable parameter may be set before initialisation, between
+//! communication steps (Co-Simulation) and in Event Mode (Model Exchange);
+//! a changed value makes the FMU recompute every calculated parameter and
+//! every hoisted parameter-only subexpression (`fmu_model_parameters`, the
+//! statements of initialisation) and, as for a changed input, run the event
+//! iteration at the start of the next step, so relations that read it (e.g.
+//! `time < t_ref_step`, `theta > theta_max`) are re-evaluated there. Setting
+//! the value it already has changes nothing, to the bit. For the feeder:
+//! `tcl[N].u`, `R`, `C`, `g0`, `theta_a`, `theta_min`, `theta_max`, `range`,
+//! `P_ref_*`, `t_ref_step`, `v_min`, `v_max` and `T_v` are tunable;
+//! `tcl[N].theta_start` (start of `theta`), `tcl[N].on_start` and `n` are
+//! fixed.
+//!
 //! # Evaluation cost
 //!
 //! Parameter-only subexpressions of continuous-time code (e.g. the `R*C + R*u*range`
-//! of a derivative) are computed once by `fmu_model_initial` (parameters
-//! cannot change after initialisation) with the same operations, so the
-//! results are bit-identical. The solver writes stage states into the
+//! of a derivative) are computed by `fmu_model_parameters` at initialisation
+//! and after a tunable parameter changed, not at every right-hand side
+//! evaluation, with the same operations, so the results are bit-identical. The solver writes stage states into the
 //! model's variables and the model writes derivatives into the solver's
 //! stage vectors directly.
 //!

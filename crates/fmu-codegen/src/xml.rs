@@ -129,10 +129,13 @@ pub(crate) fn model_description(model: &Model, an: &Analysis, generation_tool: &
     for (i, v) in vars.iter().enumerate() {
         let index = i + 1;
         let (causality, variability, initial): (&str, &str, Option<&str>) = match v.kind {
-            VarKind::Parameter => match an.start[i] {
-                Start::Exact(_) => ("parameter", "fixed", Some("exact")),
-                _ => ("calculatedParameter", "fixed", Some("calculated")),
-            },
+            VarKind::Parameter => {
+                let variability = if an.tunable[i] { "tunable" } else { "fixed" };
+                match an.start[i] {
+                    Start::Exact(_) => ("parameter", variability, Some("exact")),
+                    _ => ("calculatedParameter", variability, Some("calculated")),
+                }
+            }
             VarKind::Input => (
                 "input",
                 if v.ty == ScalarType::Real {

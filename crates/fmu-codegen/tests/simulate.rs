@@ -218,12 +218,112 @@ fn restoring_an_fmu_state_repeats_the_same_trajectory() {
 }
 
 #[test]
-fn calculated_variables_and_parameters_after_initialisation_cannot_be_set() {
+fn calculated_variables_and_fixed_parameters_after_initialisation_cannot_be_set() {
     let fmu = build(&decay());
     let mut inst = start(&fmu.path, "c");
     init(&mut inst);
     assert!(inst.set_real_by_name("y", 1.0).is_err());
-    assert!(inst.set_real_by_name("a", 1.0).is_err());
+    // x0 is read by the start value of x: fixed
+    let fmu = build(&first_order());
+    let mut inst = start(&fmu.path, "c");
+    init(&mut inst);
+    let e = inst.set_real_by_name("x0", 1.0).unwrap_err().to_string();
+    assert!(e.contains("x0") && e.contains("tunable"), "{e}");
+    inst.set_real_by_name("T", 1.0).unwrap();
+}
+
+/// `der(x) = -(a*b) x`, x(0) = x0; `c = a*b` a calculated parameter, output
+/// `y = c`: a tunable product that is hoisted (computed once per parameter
+/// change) and a dependent parameter.
+fn tunable_product() -> Model {
+    let mut b = Builder::new("TunableProduct");
+    let a = b.param("a", 0.7);
+    let bb = b.param("b", 2.0);
+    let x0 = b.param("x0", 1.0);
+    let c = b.m.variables.len();
+    b.m.variables.push(fmu_codegen::ir::Variable {
+        name: "c".into(),
+        kind: fmu_codegen::ir::VarKind::Parameter,
+        ty: fmu_codegen::ir::ScalarType::Real,
+        start: Some(mul(var(a), var(bb))),
+        unit: None,
+        description: String::new(),
+        is_output: false,
+    });
+    let x = b.state("x", var(x0), true);
+    b.der(x, Expr::Neg(Box::new(mul(mul(var(a), var(bb)), var(x)))));
+    b.alg("y", var(fmu_codegen::ir::VarId(c)), true);
+    b.m
+}
+
+#[test]
+fn tunable_parameters_are_declared_tunable_and_structural_ones_fixed() {
+    let fmu = build(&tunable_product());
+    let f = fmi2::Fmu::open(&fmu.path).unwrap();
+    let variability = |name: &str| f.variable(name).unwrap().variability;
+    assert_eq!(variability("a"), fmi2::Variability::Tunable);
+    assert_eq!(variability("b"), fmi2::Variability::Tunable);
+    assert_eq!(variability("c"), fmi2::Variability::Tunable, "depends on a, b");
+    assert_eq!(variability("x0"), fmi2::Variability::Fixed, "a start value");
+}
+
+#[test]
+fn a_tunable_parameter_set_between_steps_acts_from_then_on() {
+    let fmu = build(&tunable_product());
+    let mut inst = start(&fmu.path, "t");
+    init(&mut inst);
+    run_to(&mut inst, 2.0, 0.5);
+    inst.set_real_by_name("a", 0.2).unwrap();
+    // the dependent parameter follows at once
+    assert_eq!(inst.get_real_by_name("y").unwrap(), 0.2 * 2.0);
+    for i in 4..10 {
+        inst.do_step(i as f64 * 0.5, 0.5).unwrap();
+    }
+    let x = inst.get_real_by_name("x").unwrap();
+    let exact = (-0.7f64 * 2.0 * 2.0).exp() * (-0.2f64 * 2.0 * 3.0).exp();
+    assert!((x - exact).abs() <= 1e-9, "x = {x}, closed form {exact}");
+}
+
+#[test]
+fn setting_a_tunable_parameter_to_its_value_changes_nothing_bitwise() {
+    let fmu = build(&tunable_product());
+    let run = |touch: bool| {
+        let mut inst = start(&fmu.path, "t");
+        init(&mut inst);
+        let mut xs = Vec::new();
+        for i in 0..20 {
+            if touch {
+                inst.set_real_by_name("a", 0.7).unwrap();
+                inst.set_real_by_name("b", 2.0).unwrap();
+            }
+            inst.do_step(i as f64 * 0.5, 0.5).unwrap();
+            xs.push(inst.get_real_by_name("x").unwrap().to_bits());
+        }
+        xs
+    };
+    assert_eq!(run(true), run(false));
+    // ... while a real change does change the trajectory
+    let mut inst = start(&fmu.path, "t");
+    init(&mut inst);
+    inst.set_real_by_name("b", 2.5).unwrap();
+    inst.do_step(0.0, 0.5).unwrap();
+    let x = inst.get_real_by_name("x").unwrap();
+    assert!((x - (-0.7f64 * 2.5 * 0.5).exp()).abs() <= 1e-10, "{x}");
+}
+
+#[test]
+fn a_tunable_time_threshold_moved_into_the_past_switches_at_the_next_step() {
+    // y = if time < t1 then 1 else 2, der(x) = y: with t1 = 1.2345 moved to
+    // 0.5 at t = 1, y is 2 from t = 1 on, so x(2) = 1 + 2.
+    let fmu = build(&time_event());
+    let mut inst = start(&fmu.path, "t");
+    init(&mut inst);
+    inst.do_step(0.0, 1.0).unwrap();
+    inst.set_real_by_name("t1", 0.5).unwrap();
+    inst.do_step(1.0, 1.0).unwrap();
+    let x = inst.get_real_by_name("x").unwrap();
+    assert!((x - 3.0).abs() <= 1e-12, "x = {x}");
+    assert_eq!(inst.get_real_by_name("y").unwrap(), 2.0);
 }
 
 fn feeder_run(k: f64, t_end: f64) -> (Vec<f64>, Vec<f64>) {
