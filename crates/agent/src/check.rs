@@ -401,7 +401,7 @@ mod tests {
         .unwrap();
         let native = tcl_model::NativeFeeder::new(20);
         assert!(check(&spec, native.variables()).is_empty());
-        // the toy model's u (like the FMU's) is a fixed parameter
+        // the toy model's u is a fixed parameter (the FMU's is tunable)
         let toy = crate::mock::ToySim::default();
         let p = check(&spec, toy.variables());
         assert!(

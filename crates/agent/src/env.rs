@@ -201,7 +201,7 @@ impl Compiled {
                     {
                         let v = table.get(id);
                         return Err(cfg_err(format!(
-                            "resample.\"{key}\": `{}` is {} and {}: it cannot be changed during a run (re-drawing needs an input or a tunable parameter; the exported feeder FMU's `tcl[N].u` is fixed, the native feeder's is tunable)",
+                            "resample.\"{key}\": `{}` is {} and {}: it cannot be changed during a run (re-drawing needs an input or a tunable parameter, such as the feeder's `tcl[N].u` in the exported FMU and in the native model)",
                             v.name, v.causality, v.variability
                         )));
                     }

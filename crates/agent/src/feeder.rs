@@ -149,8 +149,8 @@ pub struct EnvConfig {
     /// Stochastic case only: re-draw every `u` every so many seconds during
     /// the episode (sample and hold; a whole number of `dt`), continuing
     /// the episode's generator. None (default): drawn once per episode, as
-    /// in the paper. Needs `u` settable during a run: the native feeder
-    /// only (the exported FMU's `u` is a fixed parameter).
+    /// in the paper. Needs `u` settable during a run: a tunable parameter
+    /// of the native feeder and of the exported FMU.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub u_redraw_every: Option<f64>,
 }
@@ -768,7 +768,8 @@ mod tests {
 
     #[test]
     fn redrawing_a_fixed_parameter_is_rejected_with_the_reason() {
-        // The toy model's (and the exported FMU's) u is a fixed parameter.
+        // The toy model's u is a fixed parameter (the exported FMU's and the
+        // native feeder's are tunable: crates/fmu-backend/tests/parity.rs).
         let mut s = EnvConfig {
             u_redraw_every: Some(10.0),
             ..EnvConfig::default()

@@ -27,7 +27,10 @@ struct Discrepancy {
 /// Run both backends with `n` TCLs over `stop` seconds with communication
 /// step `step`, k drawn from K_LEVELS every second (held over each
 /// communication step).
-/// `settings` are set on both backends before the reset.
+/// `settings` are set on both backends before the reset. With
+/// `u_redraw_every = Some(T_u)` every `tcl[N].u` is re-drawn at the
+/// communication points t = j T_u (after the outputs at t are read), set on
+/// the FMU as a tunable parameter and on the native model by `set_u`.
 fn run_pair_with(
     n: usize,
     seed: u64,
@@ -35,6 +38,7 @@ fn run_pair_with(
     step: f64,
     step_down: bool,
     settings: &[(String, f64)],
+    u_redraw_every: Option<f64>,
 ) -> Discrepancy {
     let fmu = fmi2::Fmu::open(common::feeder_fmu_of(n as i64)).expect("open FMU");
     let mut a = FmuBackend::new(&fmu).expect("FMU backend");
@@ -63,6 +67,14 @@ fn run_pair_with(
     let schedule: Vec<f64> = (0..stop as usize)
         .map(|_| K_LEVELS[rng.gen_range(0..K_LEVELS.len())])
         .collect();
+    let vr_u: Vec<u32> = (1..=n)
+        .map(|i| {
+            fmu.variable(&format!("tcl[{i}].u"))
+                .unwrap()
+                .value_reference
+        })
+        .collect();
+    let mut u_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7e_d4a3);
     let mut d = Discrepancy::default();
     let n_steps = (stop / step).round() as usize;
     for i in 0..=n_steps {
@@ -73,6 +85,16 @@ fn run_pair_with(
         assert_eq!(ya.p_ref, yb.p_ref, "P_ref differs at step {i}");
         if i == n_steps {
             break;
+        }
+        if let Some(every) = u_redraw_every {
+            let per = (every / step).round() as usize;
+            if i > 0 && i % per == 0 {
+                let u: Vec<f64> = (0..n).map(|_| u_rng.gen::<f64>()).collect();
+                a.instance_mut().set_real(&vr_u, &u).unwrap();
+                for (j, &uj) in u.iter().enumerate() {
+                    b.set_u(j, uj).unwrap();
+                }
+            }
         }
         let k = schedule[((i as f64 * step) as usize).min(schedule.len() - 1)];
         a.set_k(k).unwrap();
@@ -118,10 +140,33 @@ fn check_all_with(
     step_down: bool,
     settings: impl Fn(u64) -> Vec<(String, f64)>,
 ) {
+    check_all_redrawing(n, seeds, label, stop, step, step_down, settings, None);
+}
+
+/// [`check_all_with`], re-drawing every `u` every `u_redraw_every` s.
+#[allow(clippy::too_many_arguments)]
+fn check_all_redrawing(
+    n: usize,
+    seeds: u64,
+    label: &str,
+    stop: f64,
+    step: f64,
+    step_down: bool,
+    settings: impl Fn(u64) -> Vec<(String, f64)>,
+    u_redraw_every: Option<f64>,
+) {
     let label = format!("n = {n}, {label}");
     let mut worst = Discrepancy::default();
     for seed in 0..seeds {
-        let d = run_pair_with(n, seed, stop, step, step_down, &settings(seed));
+        let d = run_pair_with(
+            n,
+            seed,
+            stop,
+            step,
+            step_down,
+            &settings(seed),
+            u_redraw_every,
+        );
         assert!(
             d.dp <= MAX_DP,
             "{label} seed {seed}: max |dP_total| = {:e}",
@@ -174,9 +219,7 @@ fn fmu_and_native_agree_for_200_tcls() {
 }
 
 /// The settings that are our choices (docs/model.md), at values other than
-/// the defaults, on both backends. (`u` re-drawn during a run and the tap
-/// changer are native only: the FMU's `u` is fixed and the exporter cannot
-/// express a tap changer.)
+/// the defaults, on both backends.
 #[test]
 fn fmu_and_native_agree_for_other_voltage_limits_and_time_constants() {
     let set = |pairs: &[(&str, f64)]| -> Vec<(String, f64)> {
@@ -220,6 +263,101 @@ fn fmu_and_native_agree_for_other_initial_states() {
             })
             .collect()
     });
+}
+
+#[test]
+fn fmu_and_native_agree_with_u_redrawn_every_10s() {
+    // the stochastic case (u drawn at the reset from the seed), then every
+    // u re-drawn at t = 10, 20, ...: on the FMU a tunable parameter set
+    // between communication steps
+    check_all_redrawing(
+        20,
+        6,
+        "u re-drawn every 10 s",
+        200.0,
+        1.0,
+        false,
+        |_| Vec::new(),
+        Some(10.0),
+    );
+    check_all_redrawing(
+        20,
+        3,
+        "u re-drawn every 10 s, step-down RPL, 5 s",
+        200.0,
+        5.0,
+        true,
+        |_| Vec::new(),
+        Some(10.0),
+    );
+}
+
+/// The environment layer end to end: `env.u_redraw_every` (`[resample]
+/// "tcl*.u"`) is accepted on the FMU, whose `tcl[N].u` is tunable, and gives
+/// the native feeder's episode: the same re-drawn `u` (to the bit) and the
+/// same observations within the parity tolerances.
+#[test]
+fn resampling_u_through_the_environment_matches_the_native_feeder() {
+    use agent::{Binning, EnvConfig};
+    let cfg = EnvConfig {
+        u_redraw_every: Some(10.0),
+        ..EnvConfig::default()
+    };
+    let mut spec = cfg.to_spec(0, &Binning::default()).unwrap();
+    spec.episode.record = (1..=20).map(|i| format!("tcl[{i}].u")).collect();
+    let fmu = std::sync::Arc::new(fmi2::Fmu::open(common::feeder_fmu()).unwrap());
+    let mut a = agent::Env::from_spec(fmu_backend::FmuSimulator::new(fmu).unwrap(), &spec)
+        .expect("[resample] on the FMU's tunable u");
+    let mut b = agent::Env::from_spec(tcl_model::NativeFeeder::new(20), &spec).unwrap();
+    // values(): time, then the reads (observations, ..., the recorded u)
+    let names = a.compiled().read_names().to_vec();
+    assert_eq!(names, b.compiled().read_names());
+    let is_u: Vec<bool> = std::iter::once(false)
+        .chain(names.iter().map(|n| n.ends_with(".u")))
+        .collect();
+    assert_eq!(is_u.iter().filter(|&&x| x).count(), 20);
+    let (mut worst, mut redraws) = (0.0f64, 0);
+    for seed in [3, 11, 2020] {
+        a.reset(seed).unwrap();
+        b.reset(seed).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut u_prev = Vec::new();
+        for step in 0..=a.compiled().n_steps() {
+            let (va, vb) = (a.values().to_vec(), b.values().to_vec());
+            let u: Vec<f64> = va
+                .iter()
+                .zip(&is_u)
+                .filter(|p| *p.1)
+                .map(|p| *p.0)
+                .collect();
+            for ((x, y), &u_col) in va.iter().zip(&vb).zip(&is_u) {
+                if u_col {
+                    assert_eq!(
+                        x.to_bits(),
+                        y.to_bits(),
+                        "seed {seed}, step {step}: u differs"
+                    );
+                } else {
+                    worst = worst.max((x - y).abs());
+                }
+            }
+            if u != u_prev {
+                redraws += 1;
+                u_prev = u;
+            }
+            if step == a.compiled().n_steps() {
+                break;
+            }
+            let action = rng.gen_range(0..a.n_actions());
+            a.step(action).unwrap();
+            b.step(action).unwrap();
+        }
+    }
+    assert!(worst <= MAX_DP, "max |difference| of the values {worst:e}");
+    assert!(redraws >= 3 * 19, "{redraws} distinct u vectors");
+    println!(
+        "environment, u re-drawn every 10 s: 3 seeds, {redraws} u vectors, max |d value| = {worst:.3e}"
+    );
 }
 
 #[test]

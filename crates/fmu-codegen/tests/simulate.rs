@@ -263,7 +263,11 @@ fn tunable_parameters_are_declared_tunable_and_structural_ones_fixed() {
     let variability = |name: &str| f.variable(name).unwrap().variability;
     assert_eq!(variability("a"), fmi2::Variability::Tunable);
     assert_eq!(variability("b"), fmi2::Variability::Tunable);
-    assert_eq!(variability("c"), fmi2::Variability::Tunable, "depends on a, b");
+    assert_eq!(
+        variability("c"),
+        fmi2::Variability::Tunable,
+        "depends on a, b"
+    );
     assert_eq!(variability("x0"), fmi2::Variability::Fixed, "a start value");
 }
 

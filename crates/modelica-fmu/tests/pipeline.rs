@@ -280,3 +280,49 @@ fn uncontrolled_feeder_runs_with_the_expected_initial_power_and_constant_voltage
     );
     assert!((0.08..0.16).contains(&mse), "MSE {mse}");
 }
+
+#[test]
+fn feeder_parameters_are_tunable_unless_a_start_value_reads_them() {
+    // docs/model.md, "Tunable parameters"
+    let (mo, _) = feeder_source();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("Feeder.fmu");
+    export(&mo, "TCLGrid.Feeder", &out, &BuildOptions::default()).unwrap();
+    let fmu = Fmu::open(&out).unwrap();
+    let variability = |name: &str| fmu.variable(name).unwrap().variability;
+    for name in [
+        "P_ref_height",
+        "P_ref_step",
+        "t_ref_step",
+        "v_min",
+        "v_max",
+        "T_v",
+        "tcl[1].u",
+        "tcl[20].u",
+        "tcl[7].R",
+        "tcl[7].C",
+        "tcl[7].g0",
+        "tcl[7].theta_a",
+        "tcl[7].theta_min",
+        "tcl[7].theta_max",
+        "tcl[7].range",
+    ] {
+        assert_eq!(variability(name), fmi2::Variability::Tunable, "{name}");
+    }
+    for name in ["tcl[7].theta_start", "tcl[7].on_start"] {
+        assert_eq!(variability(name), fmi2::Variability::Fixed, "{name}");
+    }
+    // the importer lets tunable parameters be set in step mode, fixed ones not
+    let mut inst = fmu.instantiate("feeder", false, false).unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    inst.do_step(0.0, 1.0).unwrap();
+    inst.set_real_by_name("tcl[7].u", 0.5).unwrap();
+    let e = inst
+        .set_real_by_name("tcl[7].theta_start", 20.0)
+        .unwrap_err();
+    assert!(matches!(e, fmi2::Fmi2Error::SetNotAllowed { .. }), "{e}");
+    assert!(e.to_string().contains("tunable"), "{e}");
+    inst.do_step(1.0, 1.0).unwrap();
+}
