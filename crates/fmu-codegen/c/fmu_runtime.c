@@ -385,9 +385,28 @@ static int quiet_change(int k, int now) {
     return (info->rel_quiet[k] & (now ? FMU_QUIET_RISE : FMU_QUIET_FALL)) != 0;
 }
 
+/* The threshold of time event k if its frozen value changes there, i.e. the
+ * relation still has its value from before the threshold; else HUGE_VAL. */
+static double pending_time_event(const Instance *c, int k) {
+    int before = info->rel_time[k] == 2; /* time < e: true before e */
+    if (info->rel_time[k] == 0 || c->md.rel[k] != before) return HUGE_VAL;
+    return fmu_model_time_event(&c->md, k);
+}
+
+/* The earliest pending time event after t (HUGE_VAL if none). */
+static double next_time_event(const Instance *c, double t) {
+    int i;
+    double best = HUGE_VAL;
+    for (i = 0; i < info->n_time_rel; i++) {
+        double te = pending_time_event(c, info->time_rel[i]);
+        if (te > t && te < best) best = te;
+    }
+    return best;
+}
+
 /* Earliest time in (t0, t1] at which a relation changes in a way that needs
  * an event (Illinois method on each such indicator, bracket shrunk to a few
- * ulp of t). */
+ * ulp of t; a time event changes exactly at its threshold). */
 static double locate_event(Instance *c, double t0, double h, double t1) {
     int k;
     double best = t1;
@@ -396,6 +415,13 @@ static double locate_event(Instance *c, double t0, double h, double t1) {
         double ta, tb, ga, gb, gm, tm;
         int side = 0, it;
         if (c->now1[k] == c->md.rel[k] || quiet_change(k, c->now1[k])) continue;
+        if (info->rel_time[k]) {
+            double te = pending_time_event(c, k);
+            if (te > t0 && te <= best) {
+                best = te;
+                continue;
+            }
+        }
         if (best == t1) gb = c->g1[k];
         else if (!changed_at(c, t0, h, best, k, &gb)) continue;
         if (changed_at(c, t0, h, t0, k, &ga)) {
@@ -446,7 +472,8 @@ static fmi2Status integrate(Instance *c, double t_end) {
     }
     while (S->time < t_end) {
         double t = S->time, remaining = t_end - t, h, t_new, err, fac11, fac, hnew;
-        int last = 0;
+        double t_event = 0.0; /* with at_event: the step ends at this time event */
+        int last = 0, at_event = 0;
         if (S->need_restart) {
             rhs(c, t, c->x, c->k1);
             if (S->h <= 0.0) S->h = initial_step(c, t, remaining);
@@ -465,11 +492,22 @@ static fmi2Status integrate(Instance *c, double t_end) {
             h = remaining;
             last = 1;
         }
+        {
+            /* a time event inside the step: end the step exactly there
+             * (one within rounding of t is left to event location) */
+            double te = next_time_event(c, t);
+            at_event = te < t + h && te - t > 16.0 * DBL_EPSILON * fmax(1.0, fabs(t));
+            if (at_event) {
+                h = te - t;
+                t_event = te;
+                last = 0;
+            }
+        }
         if (h <= 8.0 * DBL_EPSILON * fabs(t) || !(h > 0.0)) {
             LOG_ERROR(c, "step size %g too small at t=%.17g", h, t);
             return fmi2Error;
         }
-        t_new = last ? t_end : t + h;
+        t_new = last ? t_end : at_event ? t_event : t + h;
         err = dopri_step(c, t, h, t_new);
         if (!(err == err)) err = 1e10; /* NaN: reject */
         fac11 = pow(err, expo1);
@@ -490,8 +528,9 @@ static fmi2Status integrate(Instance *c, double t_end) {
                     else changed = 1;
                 }
             }
-            /* a step shortened to hit t_end says little about the next one */
-            S->h = (last && h < S->h) ? fmax(hnew, S->h) : hnew;
+            /* a step shortened to hit t_end or a time event says little
+             * about the next one */
+            S->h = ((last || at_event) && h < S->h) ? fmax(hnew, S->h) : hnew;
             if (changed) {
                 double te;
                 dense_prepare(c, h);

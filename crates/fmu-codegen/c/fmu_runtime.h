@@ -63,6 +63,12 @@ typedef struct {
      * lhs < rhs (< and <=), 0 for == and !=: the orientation of its Model
      * Exchange event indicator. */
     const signed char *rel_dir;
+    /* Per relation: 0, or a time event that changes exactly at the
+     * threshold fmu_model_time_event returns: 1 if it is false before it
+     * (time >= e), 2 if true before it (time < e). */
+    const unsigned char *rel_time;
+    int n_time_rel;        /* the relations with rel_time != 0 ... */
+    const int *time_rel;   /* ... in index order */
 } ModelInfo;
 
 #define FMU_QUIET_FALL 1
@@ -80,6 +86,9 @@ FMU_INTERNAL void fmu_model_initial(ModelData *m);
 FMU_INTERNAL void fmu_model_eval(ModelData *m);
 /* Event indicators g[k] = lhs - rhs and the relations' current values now[k]. */
 FMU_INTERNAL void fmu_model_relations(const ModelData *m, double *g, int *now);
+/* Threshold e of time-event relation k (see ModelInfo.rel_time), with the
+ * present parameters and discrete variables; HUGE_VAL for other relations. */
+FMU_INTERNAL double fmu_model_time_event(const ModelData *m, int k);
 /* Relation k only: g[k] and now[k] as fmu_model_relations computes them. */
 FMU_INTERNAL void fmu_model_relation(const ModelData *m, int k, double *g, int *now);
 /* When-branches: fire (if allowed) on false->true edges, update m->cond.

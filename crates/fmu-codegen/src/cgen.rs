@@ -592,10 +592,24 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
         })
         .collect();
     let t_rel_dir = table(&mut o, "signed char", "rel_dir", &rel_dir);
+    // Time events: relations `time >= e`, `time < e` (or mirrored) whose
+    // threshold e reads only literals, parameters and discrete variables
+    // change exactly at t = e, known in advance (see `time_event_threshold`).
+    let mut time_events = Vec::new();
+    let mut rel_time = vec![0u8; an.relations.len()];
+    for (k, r) in an.relations.iter().enumerate() {
+        if let Some((threshold, before)) = time_event_threshold(model, r.op, &r.lhs, &r.rhs) {
+            rel_time[k] = 1 + u8::from(before);
+            time_events.push((k, threshold));
+        }
+    }
+    let t_rel_time = table(&mut o, "unsigned char", "rel_time", &rel_time);
+    let time_rel: Vec<usize> = time_events.iter().map(|(k, _)| *k).collect();
+    let t_time_rel = table(&mut o, "int", "time_rel", &time_rel);
     let n_cond: usize = model.whens.iter().map(|w| w.branches.len()).sum();
     let _ = writeln!(
         o,
-        "\nFMU_INTERNAL const ModelInfo fmu_model_info = {{\n    {}, {},\n    {}, {}, {},\n    {n_states}, {}, {n_cond}, {},\n    {}, {}, {},\n    {t_real_set}, {t_bool_set}, {t_int_set},\n    {t_real_names}, {t_bool_names}, {t_int_names},\n    {t_disc_real}, {t_disc_bool}, {t_disc_int},\n    {t_rel_quiet},\n    {t_rel_fast}, {t_rel_state_ptr}, {t_rel_state_idx},\n    {t_rel_dir}\n}};\n",
+        "\nFMU_INTERNAL const ModelInfo fmu_model_info = {{\n    {}, {},\n    {}, {}, {},\n    {n_states}, {}, {n_cond}, {},\n    {}, {}, {},\n    {t_real_set}, {t_bool_set}, {t_int_set},\n    {t_real_names}, {t_bool_names}, {t_int_names},\n    {t_disc_real}, {t_disc_bool}, {t_disc_int},\n    {t_rel_quiet},\n    {t_rel_fast}, {t_rel_state_ptr}, {t_rel_state_idx},\n    {t_rel_dir}, {t_rel_time}, {}, {t_time_rel}\n}};\n",
         c_string(GUID_PLACEHOLDER),
         c_string(&model.identifier),
         an.n_real,
@@ -606,6 +620,7 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
         disc_real.len(),
         disc_bool.len(),
         disc_int.len(),
+        time_rel.len(),
     );
 
     // Defaults: literal start values.
@@ -729,6 +744,24 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
     }
     o.push_str("}\n\n");
 
+    // Time events: the threshold of relation k (HUGE_VAL if it is none).
+    o.push_str("FMU_INTERNAL double fmu_model_time_event(const ModelData *m, int k) {\n");
+    o.push_str(
+        RELATIONS_PROLOGUE
+            .replace("(void)g; (void)now;", "")
+            .as_str(),
+    );
+    if !time_events.is_empty() {
+        o.push_str("    switch (k) {\n");
+        for (k, e) in &time_events {
+            let _ = writeln!(o, "    case {k}: return {};", g.real(e, Ctx::Continuous));
+        }
+        o.push_str("    default:\n        break;\n    }\n");
+    } else {
+        o.push_str("    (void)k;\n");
+    }
+    o.push_str("    return HUGE_VAL;\n}\n\n");
+
     // When equations.
     let mut conditions = Body::new(roll);
     let mut fire = Body::new(roll);
@@ -798,6 +831,49 @@ pub(crate) fn model_c(model: &Model, an: &Analysis, roll: bool) -> String {
     o.truncate(o.trim_end().len());
     o.push('\n');
     o
+}
+
+/// If `lhs op rhs` is a time event, its threshold `e` and whether the
+/// relation is true before it (`time < e`) or after it (`time >= e`): a
+/// comparison of `time` with an expression of literals, parameters and
+/// discrete variables (their `pre` values included) that changes *at* `e`,
+/// i.e. `time >= e`, `time < e`, `e <= time`, `e > time`. (`time > e` changes
+/// just after `e`; it stays a located event.) Sums are left out: the
+/// threshold is written as one expression.
+fn time_event_threshold(
+    model: &Model,
+    op: CompareOp,
+    lhs: &Expr,
+    rhs: &Expr,
+) -> Option<(Expr, bool)> {
+    let (e, before) = match (lhs, rhs, op) {
+        (Expr::Time, e, CompareOp::Ge) | (e, Expr::Time, CompareOp::Le) => (e, false),
+        (Expr::Time, e, CompareOp::Lt) | (e, Expr::Time, CompareOp::Gt) => (e, true),
+        _ => return None,
+    };
+    fn known(model: &Model, e: &Expr) -> bool {
+        let mut ok = true;
+        e.for_each_var(&mut |v| {
+            ok &= matches!(
+                model.variables[v.0].kind,
+                VarKind::Parameter | VarKind::Discrete
+            )
+        });
+        fn no_time_or_sum(e: &Expr) -> bool {
+            match e {
+                Expr::Time | Expr::Sum(_) => false,
+                Expr::Real(_) | Expr::Boolean(_) | Expr::Var(_) | Expr::Pre(_) => true,
+                Expr::Neg(a) | Expr::Not(a) => no_time_or_sum(a),
+                Expr::Binary(_, a, b) | Expr::Compare(_, a, b) => {
+                    no_time_or_sum(a) && no_time_or_sum(b)
+                }
+                Expr::Call(_, args) => args.iter().all(no_time_or_sum),
+                Expr::If(c, a, b) => no_time_or_sum(c) && no_time_or_sum(a) && no_time_or_sum(b),
+            }
+        }
+        ok && no_time_or_sum(e)
+    }
+    known(model, e).then(|| (e.clone(), before))
 }
 
 fn as_f64(v: Value) -> f64 {

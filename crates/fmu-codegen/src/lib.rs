@@ -61,8 +61,19 @@
 //! Because detection compares the relation's *current* value with its frozen
 //! one (not the sign of `g`), a relation that has just switched with `g ≈ 0`
 //! does not chatter: it only produces a new event when it really changes
-//! back. Time relations (`time < t1`) are handled the same way and are
-//! located to the same precision. When-branches never fire at
+//! back. *Time events*: a relation `time >= e` or `time < e` (or mirrored,
+//! `e <= time`, `e > time`) whose threshold `e` reads only literals,
+//! parameters and discrete variables (`pre` values included) changes exactly
+//! at `t = e`, which is known in advance (`fmu_model_time_event`): the
+//! integrator ends its step exactly there instead of stepping across and
+//! locating it, and the event time is `e` to the bit (a threshold within a
+//! few ulp of the present time is located as below). This is how
+//! `when time >= pre(t_next) then ... end when` schedules an event at a time
+//! computed at an earlier event (the tap changer of `TCLGrid.TapFeeder`).
+//! An event at a communication point `t + h` is handled inside that
+//! `fmi2DoStep`, before it returns. Other time relations (`time > t1`, or a
+//! threshold that reads a state) are located like state events, to the same
+//! precision. When-branches never fire at
 //! initialisation. With debug logging on for `logEvents`, every discrete
 //! variable that changed at an event is logged as
 //! `event at t=%.17g: <name> = <value>` (`true`/`false` for Booleans).
@@ -88,7 +99,8 @@
 //! diffsol both did, on the thermostat threshold 20.25) then finds the new
 //! value there instead of losing the crossing. `fmi2NewDiscreteStates`
 //! runs the whole event iteration above in one call; events never change
-//! the states; there are no time or step events.
+//! the states; there are no step events, and the time events above are
+//! event indicators like the others here (no `nextEventTime`).
 //!
 //! # Tunable parameters
 //!

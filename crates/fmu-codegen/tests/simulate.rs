@@ -165,6 +165,26 @@ fn time_event_switches_exactly_at_t1() {
 }
 
 #[test]
+fn a_time_event_inside_a_step_ends_the_step_exactly_there() {
+    // y = if time < t1 then 1 else 2 with t1 = 1.2345 inside the step
+    // [1, 1.5]: the integrator ends a step exactly at t1 (a time event),
+    // so x = integral of y is exact up to rounding; a located event (the
+    // bracket right end, up to 1e-13 s late) would be off by up to 1e-13.
+    let fmu = build(&time_event());
+    for h in [0.5, 3.0] {
+        let mut inst = start(&fmu.path, "te");
+        init(&mut inst);
+        run_to(&mut inst, 3.0, h);
+        let x = inst.get_real_by_name("x").unwrap();
+        let exact = 1.2345 + 2.0 * (3.0 - 1.2345);
+        assert!(
+            (x - exact).abs() <= 4.0 * f64::EPSILON * exact,
+            "h = {h}: {x} vs {exact}"
+        );
+    }
+}
+
+#[test]
 fn reset_restores_default_parameters_and_start_values() {
     let fmu = build(&decay());
     let mut inst = start(&fmu.path, "r");
