@@ -463,14 +463,19 @@ impl<'a> Lowerer<'a> {
                  (`der(x) = e`, `a*der(x) = e`)"
                     .to_string(),
             )),
-            "sample" | "delay" => Err(self.unsupported(
+            "sample" => Err(self.unsupported(
                 line,
-                format!(
-                    "unsupported function `{name}`: time events and delays cannot be exported \
-                     (only state events of `when` conditions are); a tap changer with a delay is \
-                     therefore a variant of the native model only (`tap_step`, `tap_delay`, see \
-                     docs/model.md)"
-                ),
+                "unsupported function `sample`: write the time event as a `when` condition \
+                 `time >= t_next` with a discrete variable `t_next` that the `when` advances \
+                 (`t_next = time + interval`), as `TCLGrid.TapFeeder` does for its tap delay"
+                    .to_string(),
+            )),
+            "delay" => Err(self.unsupported(
+                line,
+                "unsupported function `delay`: delayed signals cannot be exported (no history \
+                 buffer); a delay between events can be written as a time event \
+                 `when time >= t_next` with a discrete `t_next` (see `TCLGrid.TapFeeder`)"
+                    .to_string(),
             )),
             _ => Err(self.unsupported(
                 line,

@@ -326,3 +326,56 @@ fn feeder_parameters_are_tunable_unless_a_start_value_reads_them() {
     assert!(e.to_string().contains("tunable"), "{e}");
     inst.do_step(1.0, 1.0).unwrap();
 }
+
+const TIMER: &str = "model Timer \"a time event rescheduled at every event\"
+  parameter Real period = 0.7;
+  discrete Real count(start = 0, fixed = true);
+  discrete Real t_next(start = period, fixed = true);
+  Real x(start = 0, fixed = true);
+equation
+  der(x) = count;
+  when time >= pre(t_next) then
+    count = pre(count) + 1;
+    t_next = time + period;
+  end when;
+end Timer;
+";
+
+#[test]
+fn a_time_event_scheduled_by_a_when_fires_exactly_at_its_time() {
+    // `when time >= pre(t_next)` with `t_next = time + period`: events at
+    // exactly period, period + period, ... (the same additions, to the
+    // bit), inside the 0.4 s communication steps and at their ends (140
+    // events up to t = 100 s); x integrates the staircase count.
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = Fmu::open(export_source(dir.path(), TIMER, "Timer")).unwrap();
+    let mut inst = fmu.instantiate("timer", false, true).unwrap();
+    inst.set_debug_logging(true, &["logEvents"]).unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    for k in 0..250 {
+        inst.do_step(k as f64 * 0.4, 0.4).unwrap();
+    }
+    let times: Vec<f64> = inst
+        .take_log()
+        .iter()
+        .filter_map(|r| {
+            let rest = r.message.strip_prefix("event at t=")?;
+            let (t, what) = rest.split_once(": ")?;
+            what.starts_with("count =").then(|| t.parse().unwrap())
+        })
+        .collect();
+    let mut want = Vec::new();
+    let mut t = 0.7f64;
+    while t <= 100.0 {
+        want.push(t);
+        t += 0.7;
+    }
+    assert_eq!(times, want, "event times to the bit");
+    assert_eq!(inst.get_real_by_name("count").unwrap(), want.len() as f64);
+    // x(100) = sum over events of (100 - t_i)
+    let x = inst.get_real_by_name("x").unwrap();
+    let exact: f64 = want.iter().map(|t| 100.0 - t).sum();
+    assert!((x - exact).abs() <= 1e-9, "x(100) = {x}, exact {exact}");
+}

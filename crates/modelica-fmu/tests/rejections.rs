@@ -283,22 +283,28 @@ fn unsupported_function_is_rejected_with_its_name_and_line() {
 }
 
 #[test]
-fn tap_changer_with_sample_or_delay_is_rejected_pointing_to_the_native_variant() {
-    // A tap changer (discrete voltage steps after a delay), written the
-    // usual ways: the exporter has no time events, so it refuses clearly
-    // rather than emitting a wrong FMU.
-    for (call, line) in [
-        ("sample(0, tap_delay)", "Test.mo:7:"),
-        (
-            "delay(v_set, tap_delay) > pre(v) + tap_step / 2",
-            "Test.mo:7:",
-        ),
+fn sample_and_delay_are_rejected_pointing_to_time_events_with_when() {
+    // A tap changer written with `sample()` or `delay()`: the exporter
+    // supports neither, so it refuses clearly (naming the construct and the
+    // line) rather than emitting a wrong FMU, and points to the form it
+    // does support (`when time >= t_next`, as in TCLGrid.TapFeeder).
+    for (call, construct) in [
+        ("sample(0, tap_delay)", "`sample`"),
+        ("delay(v_set, tap_delay) > pre(v) + tap_step / 2", "`delay`"),
     ] {
         let src = format!(
             "model A\n  parameter Real tap_step = 0.0125;\n  parameter Real tap_delay = 2;\n  input Real v_set;\n  discrete Real v(start = 1, fixed = true);\nequation\n  when {call} then\n    v = pre(v) + tap_step;\n  end when;\nend A;\n"
         );
         let msg = error_of(&src, "A");
-        assert_mentions(&msg, &[line, "time events", "native model", "tap_step"]);
+        assert_mentions(
+            &msg,
+            &[
+                "Test.mo:7:",
+                construct,
+                "time >= t_next",
+                "TCLGrid.TapFeeder",
+            ],
+        );
     }
 }
 
