@@ -16,12 +16,28 @@ const MAX_DP: f64 = 1e-6;
 const MAX_DV: f64 = 1e-8;
 const MAX_DT_EVENT: f64 = 1e-6;
 
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Discrepancy {
     dp: f64,
     dv: f64,
     dt_event: f64,
     events: usize,
+    /// Range of the native model's v at the communication points.
+    v_lo: f64,
+    v_hi: f64,
+}
+
+impl Default for Discrepancy {
+    fn default() -> Self {
+        Self {
+            dp: 0.0,
+            dv: 0.0,
+            dt_event: 0.0,
+            events: 0,
+            v_lo: f64::INFINITY,
+            v_hi: f64::NEG_INFINITY,
+        }
+    }
 }
 
 /// Run both backends with `n` TCLs over `stop` seconds with communication
@@ -32,6 +48,7 @@ struct Discrepancy {
 /// communication points t = j T_u (after the outputs at t are read), set on
 /// the FMU as a tunable parameter and on the native model by `set_u`.
 fn run_pair_with(
+    class: &str,
     n: usize,
     seed: u64,
     stop: f64,
@@ -40,7 +57,7 @@ fn run_pair_with(
     settings: &[(String, f64)],
     u_redraw_every: Option<f64>,
 ) -> Discrepancy {
-    let fmu = fmi2::Fmu::open(common::feeder_fmu_of(n as i64)).expect("open FMU");
+    let fmu = fmi2::Fmu::open(common::fmu_of(class, n as i64)).expect("open FMU");
     let mut a = FmuBackend::new(&fmu).expect("FMU backend");
     assert_eq!(a.n_tcl(), n);
     a.record_events(true);
@@ -82,6 +99,8 @@ fn run_pair_with(
         let yb = Backend::outputs(&b).unwrap();
         d.dp = d.dp.max((ya.p_total - yb.p_total).abs());
         d.dv = d.dv.max((ya.v - yb.v).abs());
+        d.v_lo = d.v_lo.min(yb.v);
+        d.v_hi = d.v_hi.max(yb.v);
         assert_eq!(ya.p_ref, yb.p_ref, "P_ref differs at step {i}");
         if i == n_steps {
             break;
@@ -140,7 +159,17 @@ fn check_all_with(
     step_down: bool,
     settings: impl Fn(u64) -> Vec<(String, f64)>,
 ) {
-    check_all_redrawing(n, seeds, label, stop, step, step_down, settings, None);
+    check_all_models(
+        "TCLGrid.Feeder",
+        n,
+        seeds,
+        label,
+        stop,
+        step,
+        step_down,
+        settings,
+        None,
+    );
 }
 
 /// [`check_all_with`], re-drawing every `u` every `u_redraw_every` s.
@@ -155,10 +184,37 @@ fn check_all_redrawing(
     settings: impl Fn(u64) -> Vec<(String, f64)>,
     u_redraw_every: Option<f64>,
 ) {
-    let label = format!("n = {n}, {label}");
+    check_all_models(
+        "TCLGrid.Feeder",
+        n,
+        seeds,
+        label,
+        stop,
+        step,
+        step_down,
+        settings,
+        u_redraw_every,
+    );
+}
+
+/// [`check_all_redrawing`] for the FMU of `class` in `modelica/TCLGrid.mo`.
+#[allow(clippy::too_many_arguments)]
+fn check_all_models(
+    class: &str,
+    n: usize,
+    seeds: u64,
+    label: &str,
+    stop: f64,
+    step: f64,
+    step_down: bool,
+    settings: impl Fn(u64) -> Vec<(String, f64)>,
+    u_redraw_every: Option<f64>,
+) -> Discrepancy {
+    let label = format!("{class}, n = {n}, {label}");
     let mut worst = Discrepancy::default();
     for seed in 0..seeds {
         let d = run_pair_with(
+            class,
             n,
             seed,
             stop,
@@ -182,11 +238,14 @@ fn check_all_redrawing(
         worst.dv = worst.dv.max(d.dv);
         worst.dt_event = worst.dt_event.max(d.dt_event);
         worst.events += d.events;
+        worst.v_lo = worst.v_lo.min(d.v_lo);
+        worst.v_hi = worst.v_hi.max(d.v_hi);
     }
     println!(
-        "{label}: {seeds} seeds, {} events, max |dP_total| = {:.3e}, max |dv| = {:.3e}, max |dt_event| = {:.3e} s",
-        worst.events, worst.dp, worst.dv, worst.dt_event
+        "{label}: {seeds} seeds, {} events, max |dP_total| = {:.3e}, max |dv| = {:.3e}, max |dt_event| = {:.3e} s, v in [{:.4}, {:.4}]",
+        worst.events, worst.dp, worst.dv, worst.dt_event, worst.v_lo, worst.v_hi
     );
+    worst
 }
 
 #[test]
@@ -289,6 +348,64 @@ fn fmu_and_native_agree_with_u_redrawn_every_10s() {
         true,
         |_| Vec::new(),
         Some(10.0),
+    );
+}
+
+/// The tap changer (`TCLGrid.TapFeeder` vs the native model with
+/// `tap_step > 0`): v on the taps, one tap per `tap_delay` s. A delay of
+/// 2 s with 1 s steps puts moves on communication points (where k changes);
+/// 0.7 s and switching events put them between; k = 7 and the narrow
+/// limits drive v to the end taps.
+#[test]
+fn fmu_and_native_agree_for_the_tap_changer() {
+    let tap = |step: f64, delay: f64, extra: &[(&str, f64)]| {
+        let mut s = vec![
+            ("tap_step".to_string(), step),
+            ("tap_delay".to_string(), delay),
+        ];
+        s.extend(extra.iter().map(|(n, v)| (n.to_string(), *v)));
+        s
+    };
+    let d = check_all_models(
+        "TCLGrid.TapFeeder",
+        20,
+        6,
+        "tap 0.0125 p.u., 2 s",
+        200.0,
+        1.0,
+        false,
+        |_| tap(0.0125, 2.0, &[]),
+        None,
+    );
+    assert!(
+        d.v_lo < 1.0 && d.v_hi > 1.0,
+        "the taps move both ways: {d:?}"
+    );
+    let d = check_all_models(
+        "TCLGrid.TapFeeder",
+        20,
+        6,
+        "tap 0.0125 p.u., 0.7 s, v in [0.95, 1.05], step-down RPL",
+        200.0,
+        1.0,
+        true,
+        |_| tap(0.0125, 0.7, &[("v_min", 0.95), ("v_max", 1.05)]),
+        None,
+    );
+    assert!(
+        (d.v_lo - 0.95).abs() < 1e-12 && (d.v_hi - 1.05).abs() < 1e-12,
+        "v reaches both end taps: {d:?}"
+    );
+    check_all_models(
+        "TCLGrid.TapFeeder",
+        20,
+        3,
+        "tap 0.025 p.u., 3 s, v in [0.8, 1.2], 5 s steps",
+        200.0,
+        5.0,
+        false,
+        |_| tap(0.025, 3.0, &[("v_min", 0.8), ("v_max", 1.2)]),
+        None,
     );
 }
 

@@ -49,7 +49,8 @@ enum PieceEnd {
     TapMove(i64),
 }
 
-/// The tap changer's state (`FeederParams::tap_step > 0`, native only).
+/// The tap changer's state (`FeederParams::tap_step > 0`; the same
+/// semantics as `TCLGrid.TapFeeder`).
 ///
 /// The voltage is `1 + j step` for the tap `j` in `[j_lo, j_hi]` (the taps
 /// within `[v_min, v_max]`). The controller's set point `v_set` (the same

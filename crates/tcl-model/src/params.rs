@@ -80,12 +80,13 @@ pub const FEEDER_PARAMETER_NAMES: [&str; 6] = [
     "T_v",
 ];
 
-/// Parameters of the native model only (**our choice**, docs/model.md
-/// section 2, "tap changer"): the exporter cannot express a tap changer with
-/// a delay (it needs time-delayed discrete events), so `modelica/TCLGrid.mo`
-/// and its FMU have no such parameters. `tap_step = 0` (the default) is the
-/// first-order lag of `TCLGrid.mo`.
-pub const NATIVE_ONLY_PARAMETER_NAMES: [&str; 2] = ["tap_step", "tap_delay"];
+/// The tap changer's parameters (**our choice**, docs/model.md section 2,
+/// "tap changer"): the native model has them beside the lag's `T_v`
+/// (`tap_step = 0`, the default, is the first-order lag of
+/// `TCLGrid.Feeder`); in Modelica the tap changer is the separate model
+/// `TCLGrid.TapFeeder` with the same two parameters (`TCLGrid.Feeder` and
+/// its FMU have neither, so its results stay bit-identical).
+pub const TAP_CHANGER_PARAMETER_NAMES: [&str; 2] = ["tap_step", "tap_delay"];
 
 /// Parameters of one TCL (docs/model.md section 1); the FMU names them
 /// `tcl[N].<field>`.
@@ -203,7 +204,7 @@ pub struct FeederParams {
     pub v_max: f64,
     /// Time constant of the voltage regulation, s.
     pub T_v: f64,
-    /// Tap changer (native only, see [`NATIVE_ONLY_PARAMETER_NAMES`]): with
+    /// Tap changer (see [`TAP_CHANGER_PARAMETER_NAMES`]; `TCLGrid.TapFeeder`): with
     /// `tap_step > 0` the bus voltage takes only the values `1 + j tap_step`
     /// within `[v_min, v_max]`, moving one tap towards the controller's set
     /// point once the set point has been nearer another tap for `tap_delay`
@@ -276,7 +277,7 @@ impl FeederParams {
     pub fn names(&self) -> Vec<String> {
         let mut names: Vec<String> = FEEDER_PARAMETER_NAMES
             .iter()
-            .chain(&NATIVE_ONLY_PARAMETER_NAMES)
+            .chain(&TAP_CHANGER_PARAMETER_NAMES)
             .map(|s| s.to_string())
             .collect();
         for i in 1..=self.n_tcl() {
@@ -406,7 +407,7 @@ impl FeederParams {
         };
         for name in FEEDER_PARAMETER_NAMES
             .iter()
-            .chain(&NATIVE_ONLY_PARAMETER_NAMES)
+            .chain(&TAP_CHANGER_PARAMETER_NAMES)
         {
             let x = self.get(name)?;
             if !x.is_finite() {

@@ -4,11 +4,13 @@
 //! feeder FMU runs unchanged on `simulator = "native-feeder"`. The scalar
 //! names of FMUs exported before arrays (`tcl7.u`) are accepted as aliases.
 //!
-//! Two differences from the FMU, both for settings the exporter cannot
-//! express (docs/model.md): the tap changer's parameters `tap_step` and
-//! `tap_delay` exist only here (after `T_v`), and `tcl[N].u` is a *tunable*
-//! parameter, settable during a run, so an environment file can re-draw it
-//! every `T_u` seconds (`[resample]`); in the FMU it is fixed.
+//! Differences from the `TCLGrid.Feeder` FMU (docs/model.md): the tap
+//! changer's parameters `tap_step` and `tap_delay` are here too (after
+//! `T_v`; in Modelica they belong to the separate model
+//! `TCLGrid.TapFeeder`), and of the parameters only `tcl[N].u` is
+//! *tunable* (settable during a run, so an environment file can re-draw it
+//! every `T_u` seconds, `[resample]`, as on the FMU, where more parameters
+//! are tunable: docs/model.md, "Tunable parameters").
 
 use simulator::{
     Capabilities, Causality, SimError, Simulator, StepOutcome, VarId, VarType, Variability,
@@ -18,7 +20,7 @@ use simulator::{
 use crate::backend::BackendError;
 use crate::feeder::Feeder;
 use crate::params::{
-    FeederParams, FEEDER_PARAMETER_NAMES, NATIVE_ONLY_PARAMETER_NAMES, TCL_PARAMETER_NAMES,
+    FeederParams, FEEDER_PARAMETER_NAMES, TAP_CHANGER_PARAMETER_NAMES, TCL_PARAMETER_NAMES,
 };
 
 /// What a variable id stands for in the native model.
@@ -112,7 +114,7 @@ impl NativeFeeder {
         );
         for p in FEEDER_PARAMETER_NAMES
             .iter()
-            .chain(&NATIVE_ONLY_PARAMETER_NAMES)
+            .chain(&TAP_CHANGER_PARAMETER_NAMES)
         {
             let start = defaults.get(p).ok();
             push(

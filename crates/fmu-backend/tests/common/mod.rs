@@ -13,23 +13,30 @@ pub fn feeder_fmu() -> PathBuf {
 
 /// The feeder exported with `n` TCLs (`--param n=...`).
 pub fn feeder_fmu_of(n: i64) -> PathBuf {
+    fmu_of("TCLGrid.Feeder", n)
+}
+
+/// `class` of `modelica/TCLGrid.mo` (`TCLGrid.Feeder`, `TCLGrid.TapFeeder`)
+/// exported with `n` TCLs.
+pub fn fmu_of(class: &str, n: i64) -> PathBuf {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
-    static BUILT: Mutex<BTreeMap<i64, PathBuf>> = Mutex::new(BTreeMap::new());
+    static BUILT: Mutex<BTreeMap<(String, i64), PathBuf>> = Mutex::new(BTreeMap::new());
     let dir = DIR.get_or_init(|| tempfile::tempdir().expect("temp dir"));
     let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = built.get(&n) {
+    let key = (class.to_string(), n);
+    if let Some(p) = built.get(&key) {
         return p.clone();
     }
-    let out = dir.path().join(format!("Feeder_n{n}.fmu"));
+    let out = dir.path().join(format!("{class}_n{n}.fmu"));
     let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../modelica/TCLGrid.mo");
     modelica_fmu::export_with(
         &source,
-        "TCLGrid.Feeder",
+        class,
         &BTreeMap::from([("n".to_string(), n)]),
         &out,
         &fmu_codegen::BuildOptions::default(),
     )
-    .expect("exporting TCLGrid.Feeder");
-    built.insert(n, out.clone());
+    .unwrap_or_else(|e| panic!("exporting {class}: {e}"));
+    built.insert(key, out.clone());
     out
 }
