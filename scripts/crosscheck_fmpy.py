@@ -9,7 +9,9 @@ Run by scripts/test.sh inside the project venv (fmpy from scripts/requirements.t
 2. For a seeded schedule of k_in values changing every second, the feeder FMU
    gives the same trajectory under fmpy (input signal) and under
    `tclrl fmu simulate --input-file` (to 1e-9).
-3. `fmpy.validation.validate_fmu` finds no problem in the exported FMU.
+3. `fmpy.validation.validate_fmu` finds no problem in the exported FMU
+   (and in the tap changer variant `TCLGrid.TapFeeder`, which also gives
+   the same trajectory for the k_in schedule of check 2 under both).
 4. The FMU compiled from its own `sources/` by fmpy's source-code support
    gives the same trajectory as the shipped binary.
 5. On the fixture: `--start-values` (== fmpy's start_values), an output
@@ -364,6 +366,15 @@ def main():
         binary_result = check_schedule(tclrl, fmu, "Feeder", schedule, stop, work)
         check_feeder_model_exchange(tclrl, fmu, schedule, stop, work)
         check_source_build(fmu, schedule, stop, binary_result, work)
+
+        # The tap changer variant (time events, discrete v): a valid
+        # modelDescription and the same trajectory under fmpy.
+        tap = work / "TapFeeder.fmu"
+        subprocess.run([tclrl, "export", str(ROOT / "modelica" / "TCLGrid.mo"), "--model", "TCLGrid.TapFeeder",
+                        "-o", str(tap)], check=True)
+        problems = validate_fmu(str(tap))
+        check("TapFeeder: fmpy validate_fmu", not problems, "; ".join(problems) if problems else "no problems")
+        check_schedule(tclrl, tap, "TapFeeder", schedule, stop, work)
 
     failed = [n for n, ok in CHECKS if not ok]
     print(f"{len(CHECKS) - len(failed)} passed, {len(failed)} failed")

@@ -40,23 +40,47 @@ impl Default for Discrepancy {
     }
 }
 
-/// Run both backends with `n` TCLs over `stop` seconds with communication
+/// One parity case: the FMU of `class` (in `modelica/TCLGrid.mo`) with `n`
+/// TCLs against the native model, over `stop` seconds with communication
 /// step `step`, k drawn from K_LEVELS every second (held over each
-/// communication step).
-/// `settings` are set on both backends before the reset. With
+/// communication step); `step_down`: the step-down RPL. With
 /// `u_redraw_every = Some(T_u)` every `tcl[N].u` is re-drawn at the
 /// communication points t = j T_u (after the outputs at t are read), set on
 /// the FMU as a tunable parameter and on the native model by `set_u`.
-fn run_pair_with(
-    class: &str,
+#[derive(Debug, Clone, Copy)]
+struct Case<'a> {
+    class: &'a str,
     n: usize,
-    seed: u64,
     stop: f64,
     step: f64,
     step_down: bool,
-    settings: &[(String, f64)],
     u_redraw_every: Option<f64>,
-) -> Discrepancy {
+}
+
+impl Case<'_> {
+    fn feeder(n: usize, stop: f64, step: f64, step_down: bool) -> Self {
+        Case {
+            class: "TCLGrid.Feeder",
+            n,
+            stop,
+            step,
+            step_down,
+            u_redraw_every: None,
+        }
+    }
+}
+
+/// Run both backends on `case` with the seed; `settings` are set on both
+/// backends before the reset.
+fn run_pair_with(case: Case, seed: u64, settings: &[(String, f64)]) -> Discrepancy {
+    let Case {
+        class,
+        n,
+        stop,
+        step,
+        step_down,
+        u_redraw_every,
+    } = case;
     let fmu = fmi2::Fmu::open(common::fmu_of(class, n as i64)).expect("open FMU");
     let mut a = FmuBackend::new(&fmu).expect("FMU backend");
     assert_eq!(a.n_tcl(), n);
@@ -159,70 +183,26 @@ fn check_all_with(
     step_down: bool,
     settings: impl Fn(u64) -> Vec<(String, f64)>,
 ) {
-    check_all_models(
-        "TCLGrid.Feeder",
-        n,
+    check_case(
+        Case::feeder(n, stop, step, step_down),
         seeds,
         label,
-        stop,
-        step,
-        step_down,
         settings,
-        None,
     );
 }
 
-/// [`check_all_with`], re-drawing every `u` every `u_redraw_every` s.
-#[allow(clippy::too_many_arguments)]
-fn check_all_redrawing(
-    n: usize,
+/// Seeds `0..seeds` of `case` within the tolerances; the worst discrepancy.
+fn check_case(
+    case: Case,
     seeds: u64,
     label: &str,
-    stop: f64,
-    step: f64,
-    step_down: bool,
     settings: impl Fn(u64) -> Vec<(String, f64)>,
-    u_redraw_every: Option<f64>,
-) {
-    check_all_models(
-        "TCLGrid.Feeder",
-        n,
-        seeds,
-        label,
-        stop,
-        step,
-        step_down,
-        settings,
-        u_redraw_every,
-    );
-}
-
-/// [`check_all_redrawing`] for the FMU of `class` in `modelica/TCLGrid.mo`.
-#[allow(clippy::too_many_arguments)]
-fn check_all_models(
-    class: &str,
-    n: usize,
-    seeds: u64,
-    label: &str,
-    stop: f64,
-    step: f64,
-    step_down: bool,
-    settings: impl Fn(u64) -> Vec<(String, f64)>,
-    u_redraw_every: Option<f64>,
 ) -> Discrepancy {
+    let (class, n) = (case.class, case.n);
     let label = format!("{class}, n = {n}, {label}");
     let mut worst = Discrepancy::default();
     for seed in 0..seeds {
-        let d = run_pair_with(
-            class,
-            n,
-            seed,
-            stop,
-            step,
-            step_down,
-            &settings(seed),
-            u_redraw_every,
-        );
+        let d = run_pair_with(case, seed, &settings(seed));
         assert!(
             d.dp <= MAX_DP,
             "{label} seed {seed}: max |dP_total| = {:e}",
@@ -329,25 +309,18 @@ fn fmu_and_native_agree_with_u_redrawn_every_10s() {
     // the stochastic case (u drawn at the reset from the seed), then every
     // u re-drawn at t = 10, 20, ...: on the FMU a tunable parameter set
     // between communication steps
-    check_all_redrawing(
-        20,
-        6,
-        "u re-drawn every 10 s",
-        200.0,
-        1.0,
-        false,
-        |_| Vec::new(),
-        Some(10.0),
-    );
-    check_all_redrawing(
-        20,
+    let redraw = |step, step_down| Case {
+        u_redraw_every: Some(10.0),
+        ..Case::feeder(20, 200.0, step, step_down)
+    };
+    check_case(redraw(1.0, false), 6, "u re-drawn every 10 s", |_| {
+        Vec::new()
+    });
+    check_case(
+        redraw(5.0, true),
         3,
         "u re-drawn every 10 s, step-down RPL, 5 s",
-        200.0,
-        5.0,
-        true,
         |_| Vec::new(),
-        Some(10.0),
     );
 }
 
@@ -366,46 +339,32 @@ fn fmu_and_native_agree_for_the_tap_changer() {
         s.extend(extra.iter().map(|(n, v)| (n.to_string(), *v)));
         s
     };
-    let d = check_all_models(
-        "TCLGrid.TapFeeder",
-        20,
-        6,
-        "tap 0.0125 p.u., 2 s",
-        200.0,
-        1.0,
-        false,
-        |_| tap(0.0125, 2.0, &[]),
-        None,
-    );
+    let case = |step, step_down| Case {
+        class: "TCLGrid.TapFeeder",
+        ..Case::feeder(20, 200.0, step, step_down)
+    };
+    let d = check_case(case(1.0, false), 6, "tap 0.0125 p.u., 2 s", |_| {
+        tap(0.0125, 2.0, &[])
+    });
     assert!(
         d.v_lo < 1.0 && d.v_hi > 1.0,
         "the taps move both ways: {d:?}"
     );
-    let d = check_all_models(
-        "TCLGrid.TapFeeder",
-        20,
+    let d = check_case(
+        case(1.0, true),
         6,
         "tap 0.0125 p.u., 0.7 s, v in [0.95, 1.05], step-down RPL",
-        200.0,
-        1.0,
-        true,
         |_| tap(0.0125, 0.7, &[("v_min", 0.95), ("v_max", 1.05)]),
-        None,
     );
     assert!(
         (d.v_lo - 0.95).abs() < 1e-12 && (d.v_hi - 1.05).abs() < 1e-12,
         "v reaches both end taps: {d:?}"
     );
-    check_all_models(
-        "TCLGrid.TapFeeder",
-        20,
+    check_case(
+        case(5.0, false),
         3,
         "tap 0.025 p.u., 3 s, v in [0.8, 1.2], 5 s steps",
-        200.0,
-        5.0,
-        false,
         |_| tap(0.025, 3.0, &[("v_min", 0.8), ("v_max", 1.2)]),
-        None,
     );
 }
 

@@ -174,9 +174,11 @@ pub(super) fn render(s: &SensitivitySummary, figures: &[String; 2]) -> String {
          per k) and the main Q-learning case ({} repeats of {} training and {} test episodes). \
          The variants were fixed before any of them was run; nothing is tuned toward the \
          paper's numbers. The voltage limits, `T_v` and the initial states are settings of \
-         both the Modelica model and the native model; `u` re-drawn every `T_u` s (sample and \
-         hold) and the tap changer exist in the native model only (the exporter cannot \
-         express them), so this study runs on the native backend. Random draws (the `u`s, \
+         both the Modelica model and the native model; so is `u` re-drawn every `T_u` s \
+         (sample and hold: a tunable parameter of both), and the tap changer is the native \
+         model's `tap_step`, `tap_delay` and the Modelica model `TCLGrid.TapFeeder` (each with \
+         FMU <-> native parity tests); this study runs on the native backend, the faster one. \
+         Random draws (the `u`s, \
          random initial states) come from the episode seeds; the `u`s of a variant are the \
          defaults' `u`s, so the variants are compared on the same realisations.\n",
         s.variants
