@@ -436,6 +436,49 @@ fn resampling_u_through_the_environment_matches_the_native_feeder() {
     );
 }
 
+/// With `u` tunable, `reset = "auto"` on the FMU restores the snapshot taken
+/// after initialisation and sets the new `u`s (in step mode) instead of
+/// `fmi2Reset` and a fresh initialisation: the episodes are the same to the
+/// bit, u re-drawn during the run or not.
+#[test]
+fn snapshot_resets_with_tunable_u_give_the_episodes_of_fmi2_reset() {
+    use agent::spec::ResetChoice;
+    use agent::{Binning, EnvConfig};
+    use simulator::ResetStrategy;
+    let fmu = std::sync::Arc::new(fmi2::Fmu::open(common::feeder_fmu()).unwrap());
+    for redraw in [None, Some(10.0)] {
+        let cfg = EnvConfig {
+            u_redraw_every: redraw,
+            ..EnvConfig::default()
+        };
+        let mut spec = cfg.to_spec(0, &Binning::default()).unwrap();
+        let mut episodes = |reset: ResetChoice, want: ResetStrategy| {
+            spec.reset = reset;
+            let sim = fmu_backend::FmuSimulator::new(fmu.clone()).unwrap();
+            let mut env = agent::Env::from_spec(sim, &spec).unwrap();
+            assert_eq!(env.reset_strategy(), want);
+            let mut out = Vec::new();
+            for seed in [4, 9, 4] {
+                env.reset(seed).unwrap();
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                for _ in 0..env.compiled().n_steps() {
+                    out.extend(env.values().iter().map(|x| x.to_bits()));
+                    let action = rng.gen_range(0..env.n_actions());
+                    env.step(action).unwrap();
+                }
+                out.extend(env.values().iter().map(|x| x.to_bits()));
+            }
+            out
+        };
+        let snapshot = episodes(ResetChoice::Auto, ResetStrategy::Snapshot);
+        let reset = episodes(ResetChoice::Reset, ResetStrategy::Reset);
+        assert!(
+            snapshot == reset,
+            "u re-drawn every {redraw:?} s: episodes differ"
+        );
+    }
+}
+
 #[test]
 fn unknown_parameter_names_are_rejected_with_a_hint() {
     let fmu = fmi2::Fmu::open(common::feeder_fmu()).unwrap();
