@@ -107,11 +107,13 @@ fn env_check_rejects_an_action_on_an_output() {
 
 #[test]
 fn env_check_rejects_an_action_on_a_fixed_parameter() {
+    // theta_0 is the start value of theta: fixed (m_cart, read only by the
+    // equations, is tunable: docs/model.md, "Tunable parameters")
     check_rejects(
-        |t| t.replace("variable = \"f\"", "variable = \"m_cart\""),
+        |t| t.replace("variable = \"f\"", "variable = \"theta_0\""),
         "action[0].variable",
-        "\"m_cart\"",
-        "`m_cart` is parameter (fixed)",
+        "\"theta_0\"",
+        "`theta_0` is parameter (fixed)",
     );
 }
 
