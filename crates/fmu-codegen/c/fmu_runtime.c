@@ -39,6 +39,7 @@ typedef struct {
     int need_restart; /* k1 must be recomputed (start, event, input change) */
     int dirty;        /* a variable was set: derived values must be recomputed */
     int inputs_changed;
+    int params_changed; /* a tunable parameter changed after initialisation */
     int event_mode; /* Model Exchange: in Event Mode (else Continuous-Time Mode) */
     int events_at_same_time;
     long n_steps, n_rejected, n_events, n_rhs;
@@ -189,6 +190,10 @@ static fmi2Status event_iteration(Instance *c, int initial) {
     int it, k, n = info->n_states;
     ModelData *m = &c->md;
     m->time = c->s.time;
+    if (c->s.params_changed) {
+        fmu_model_parameters(m);
+        c->s.params_changed = 0;
+    }
     if (!initial && n > 0) memcpy(m->r, c->x, (size_t)n * sizeof(double));
     copy_values(c, c->ev_r, c->ev_b, c->ev_i);
     for (it = 0; it < MAX_EVENT_ITERATIONS; it++) {
@@ -233,6 +238,12 @@ static fmi2Status refresh(Instance *c) {
     if (!c->s.dirty) return fmi2OK;
     if (c->s.phase == PH_INSTANTIATED || c->s.phase == PH_INIT) return initial_refresh(c);
     c->md.time = c->s.time;
+    if (c->s.params_changed) {
+        /* a tunable parameter changed: the next step (CS) or
+         * fmi2NewDiscreteStates (ME) runs the event iteration */
+        fmu_model_parameters(&c->md);
+        c->s.params_changed = 0;
+    }
     if (info->n_states > 0)
         memcpy(c->md.r, c->x, (size_t)info->n_states * sizeof(double));
     fmu_model_eval(&c->md);
@@ -374,9 +385,28 @@ static int quiet_change(int k, int now) {
     return (info->rel_quiet[k] & (now ? FMU_QUIET_RISE : FMU_QUIET_FALL)) != 0;
 }
 
+/* The threshold of time event k if its frozen value changes there, i.e. the
+ * relation still has its value from before the threshold; else HUGE_VAL. */
+static double pending_time_event(const Instance *c, int k) {
+    int before = info->rel_time[k] == 2; /* time < e: true before e */
+    if (info->rel_time[k] == 0 || c->md.rel[k] != before) return HUGE_VAL;
+    return fmu_model_time_event(&c->md, k);
+}
+
+/* The earliest pending time event after t (HUGE_VAL if none). */
+static double next_time_event(const Instance *c, double t) {
+    int i;
+    double best = HUGE_VAL;
+    for (i = 0; i < info->n_time_rel; i++) {
+        double te = pending_time_event(c, info->time_rel[i]);
+        if (te > t && te < best) best = te;
+    }
+    return best;
+}
+
 /* Earliest time in (t0, t1] at which a relation changes in a way that needs
  * an event (Illinois method on each such indicator, bracket shrunk to a few
- * ulp of t). */
+ * ulp of t; a time event changes exactly at its threshold). */
 static double locate_event(Instance *c, double t0, double h, double t1) {
     int k;
     double best = t1;
@@ -385,6 +415,13 @@ static double locate_event(Instance *c, double t0, double h, double t1) {
         double ta, tb, ga, gb, gm, tm;
         int side = 0, it;
         if (c->now1[k] == c->md.rel[k] || quiet_change(k, c->now1[k])) continue;
+        if (info->rel_time[k]) {
+            double te = pending_time_event(c, k);
+            if (te > t0 && te <= best) {
+                best = te;
+                continue;
+            }
+        }
         if (best == t1) gb = c->g1[k];
         else if (!changed_at(c, t0, h, best, k, &gb)) continue;
         if (changed_at(c, t0, h, t0, k, &ga)) {
@@ -435,7 +472,8 @@ static fmi2Status integrate(Instance *c, double t_end) {
     }
     while (S->time < t_end) {
         double t = S->time, remaining = t_end - t, h, t_new, err, fac11, fac, hnew;
-        int last = 0;
+        double t_event = 0.0; /* with at_event: the step ends at this time event */
+        int last = 0, at_event = 0;
         if (S->need_restart) {
             rhs(c, t, c->x, c->k1);
             if (S->h <= 0.0) S->h = initial_step(c, t, remaining);
@@ -454,11 +492,22 @@ static fmi2Status integrate(Instance *c, double t_end) {
             h = remaining;
             last = 1;
         }
+        {
+            /* a time event inside the step: end the step exactly there
+             * (one within rounding of t is left to event location) */
+            double te = next_time_event(c, t);
+            at_event = te < t + h && te - t > 16.0 * DBL_EPSILON * fmax(1.0, fabs(t));
+            if (at_event) {
+                h = te - t;
+                t_event = te;
+                last = 0;
+            }
+        }
         if (h <= 8.0 * DBL_EPSILON * fabs(t) || !(h > 0.0)) {
             LOG_ERROR(c, "step size %g too small at t=%.17g", h, t);
             return fmi2Error;
         }
-        t_new = last ? t_end : t + h;
+        t_new = last ? t_end : at_event ? t_event : t + h;
         err = dopri_step(c, t, h, t_new);
         if (!(err == err)) err = 1e10; /* NaN: reject */
         fac11 = pow(err, expo1);
@@ -479,8 +528,9 @@ static fmi2Status integrate(Instance *c, double t_end) {
                     else changed = 1;
                 }
             }
-            /* a step shortened to hit t_end says little about the next one */
-            S->h = (last && h < S->h) ? fmax(hnew, S->h) : hnew;
+            /* a step shortened to hit t_end or a time event says little
+             * about the next one */
+            S->h = ((last || at_event) && h < S->h) ? fmax(hnew, S->h) : hnew;
             if (changed) {
                 double te;
                 dense_prepare(c, h);
@@ -842,6 +892,9 @@ static int settable(const Instance *c, unsigned char rule) {
     int ph = c->s.phase;
     if (rule == FMU_SET_ALWAYS) return ph == PH_INSTANTIATED || ph == PH_INIT || ph == PH_STEP;
     if (rule == FMU_SET_BEFORE_INIT) return ph == PH_INSTANTIATED || ph == PH_INIT;
+    if (rule == FMU_SET_TUNABLE)
+        return ph == PH_INSTANTIATED || ph == PH_INIT ||
+               (ph == PH_STEP && (!c->model_exchange || c->s.event_mode));
     return 0;
 }
 
@@ -855,8 +908,9 @@ static fmi2Status check_set(Instance *c, const char *func, const void *vr, size_
 }
 
 static fmi2Status set_rejected(Instance *c, const char *func, const char *name) {
-    LOG_ERROR(c, "%s: variable %s cannot be set in this phase (only inputs after "
-                 "initialisation; calculated variables never)",
+    LOG_ERROR(c, "%s: variable %s cannot be set in this phase (only inputs and tunable "
+                 "parameters after initialisation, tunable parameters in Event Mode only; "
+                 "calculated variables never)",
               func, name);
     return fmi2Error;
 }
@@ -878,7 +932,10 @@ fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
         if (!(c->md.r[v] == value[k])) {
             c->md.r[v] = value[k];
             c->s.dirty = 1;
-            if (c->s.phase == PH_STEP) c->s.inputs_changed = 1;
+            if (c->s.phase == PH_STEP) {
+                c->s.inputs_changed = 1;
+                if (info->real_set[v] == FMU_SET_TUNABLE) c->s.params_changed = 1;
+            }
         }
     }
     return fmi2OK;

@@ -15,7 +15,9 @@
 enum {
     FMU_SET_NEVER = 0,       /* calculated: algebraics, derivatives, calculated starts */
     FMU_SET_BEFORE_INIT = 1, /* initial="exact": Instantiated and Initialization Mode */
-    FMU_SET_ALWAYS = 2       /* inputs */
+    FMU_SET_ALWAYS = 2,      /* inputs */
+    FMU_SET_TUNABLE = 3      /* tunable parameters: before initialisation, between
+                              * communication steps (CS) and in Event Mode (ME) */
 };
 
 /* The model's variables; every array is owned by the instance. */
@@ -29,7 +31,7 @@ typedef struct {
     int *pre_i;
     int *rel;  /* frozen relation values, one per event indicator */
     int *cond; /* last value of every when-branch condition (edge detection) */
-    double *cp; /* parameter-only subexpressions, computed by fmu_model_initial */
+    double *cp; /* parameter-only subexpressions, computed by fmu_model_parameters */
     double *dx; /* where fmu_model_eval writes der(states): r + n_states, except
                  * while the solver evaluates a stage into its own vector */
 } ModelData;
@@ -61,6 +63,12 @@ typedef struct {
      * lhs < rhs (< and <=), 0 for == and !=: the orientation of its Model
      * Exchange event indicator. */
     const signed char *rel_dir;
+    /* Per relation: 0, or a time event that changes exactly at the
+     * threshold fmu_model_time_event returns: 1 if it is false before it
+     * (time >= e), 2 if true before it (time < e). */
+    const unsigned char *rel_time;
+    int n_time_rel;        /* the relations with rel_time != 0 ... */
+    const int *time_rel;   /* ... in index order */
 } ModelInfo;
 
 #define FMU_QUIET_FALL 1
@@ -69,13 +77,18 @@ typedef struct {
 FMU_INTERNAL extern const ModelInfo fmu_model_info;
 /* Default (literal) start values; everything else is zero on entry. */
 FMU_INTERNAL void fmu_model_defaults(ModelData *m);
-/* Calculated parameters, the parameter-only subexpressions (cp) and
- * calculated start values of states/discretes. */
+/* Calculated parameters and the parameter-only subexpressions (cp): at
+ * initialisation and again after a tunable parameter changed. */
+FMU_INTERNAL void fmu_model_parameters(ModelData *m);
+/* fmu_model_parameters, then calculated start values of states/discretes. */
 FMU_INTERNAL void fmu_model_initial(ModelData *m);
 /* Assignments then derivatives, with relations frozen at m->rel. */
 FMU_INTERNAL void fmu_model_eval(ModelData *m);
 /* Event indicators g[k] = lhs - rhs and the relations' current values now[k]. */
 FMU_INTERNAL void fmu_model_relations(const ModelData *m, double *g, int *now);
+/* Threshold e of time-event relation k (see ModelInfo.rel_time), with the
+ * present parameters and discrete variables; HUGE_VAL for other relations. */
+FMU_INTERNAL double fmu_model_time_event(const ModelData *m, int k);
 /* Relation k only: g[k] and now[k] as fmu_model_relations computes them. */
 FMU_INTERNAL void fmu_model_relation(const ModelData *m, int k, double *g, int *now);
 /* When-branches: fire (if allowed) on false->true edges, update m->cond.

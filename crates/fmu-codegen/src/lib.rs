@@ -61,8 +61,19 @@
 //! Because detection compares the relation's *current* value with its frozen
 //! one (not the sign of `g`), a relation that has just switched with `g ≈ 0`
 //! does not chatter: it only produces a new event when it really changes
-//! back. Time relations (`time < t1`) are handled the same way and are
-//! located to the same precision. When-branches never fire at
+//! back. *Time events*: a relation `time >= e` or `time < e` (or mirrored,
+//! `e <= time`, `e > time`) whose threshold `e` reads only literals,
+//! parameters and discrete variables (`pre` values included) changes exactly
+//! at `t = e`, which is known in advance (`fmu_model_time_event`): the
+//! integrator ends its step exactly there instead of stepping across and
+//! locating it, and the event time is `e` to the bit (a threshold within a
+//! few ulp of the present time is located as below). This is how
+//! `when time >= pre(t_next) then ... end when` schedules an event at a time
+//! computed at an earlier event (the tap changer of `TCLGrid.TapFeeder`).
+//! An event at a communication point `t + h` is handled inside that
+//! `fmi2DoStep`, before it returns. Other time relations (`time > t1`, or a
+//! threshold that reads a state) are located like state events, to the same
+//! precision. When-branches never fire at
 //! initialisation. With debug logging on for `logEvents`, every discrete
 //! variable that changed at an event is logged as
 //! `event at t=%.17g: <name> = <value>` (`true`/`false` for Booleans).
@@ -88,14 +99,38 @@
 //! diffsol both did, on the thermostat threshold 20.25) then finds the new
 //! value there instead of losing the crossing. `fmi2NewDiscreteStates`
 //! runs the whole event iteration above in one call; events never change
-//! the states; there are no time or step events.
+//! the states; there are no step events, and the time events above are
+//! event indicators like the others here (no `nextEventTime`).
+//!
+//! # Tunable parameters
+//!
+//! Our choice of which parameters may change between communication steps
+//! (`variability="tunable"`): every Real parameter with a literal value
+//! (`initial="exact"`) that no start value of a state or discrete variable
+//! reads, directly or through calculated parameters. Start values are
+//! consumed once, at initialisation, so the parameters they read are
+//! structural and stay `fixed`, as do Integer and Boolean parameters (array
+//! sizes, initial switch states). A calculated parameter that depends on a
+//! tunable one is declared tunable too (it changes with it; it is never set).
+//! A tunable parameter may be set before initialisation, between
+//! communication steps (Co-Simulation) and in Event Mode (Model Exchange);
+//! a changed value makes the FMU recompute every calculated parameter and
+//! every hoisted parameter-only subexpression (`fmu_model_parameters`, the
+//! statements of initialisation) and, as for a changed input, run the event
+//! iteration at the start of the next step, so relations that read it (e.g.
+//! `time < t_ref_step`, `theta > theta_max`) are re-evaluated there. Setting
+//! the value it already has changes nothing, to the bit. For the feeder:
+//! `tcl[N].u`, `R`, `C`, `g0`, `theta_a`, `theta_min`, `theta_max`, `range`,
+//! `P_ref_*`, `t_ref_step`, `v_min`, `v_max` and `T_v` are tunable;
+//! `tcl[N].theta_start` (start of `theta`), `tcl[N].on_start` and `n` are
+//! fixed.
 //!
 //! # Evaluation cost
 //!
 //! Parameter-only subexpressions of continuous-time code (e.g. the `R*C + R*u*range`
-//! of a derivative) are computed once by `fmu_model_initial` (parameters
-//! cannot change after initialisation) with the same operations, so the
-//! results are bit-identical. The solver writes stage states into the
+//! of a derivative) are computed by `fmu_model_parameters` at initialisation
+//! and after a tunable parameter changed, not at every right-hand side
+//! evaluation, with the same operations, so the results are bit-identical. The solver writes stage states into the
 //! model's variables and the model writes derivatives into the solver's
 //! stage vectors directly.
 //!

@@ -280,3 +280,102 @@ fn uncontrolled_feeder_runs_with_the_expected_initial_power_and_constant_voltage
     );
     assert!((0.08..0.16).contains(&mse), "MSE {mse}");
 }
+
+#[test]
+fn feeder_parameters_are_tunable_unless_a_start_value_reads_them() {
+    // docs/model.md, "Tunable parameters"
+    let (mo, _) = feeder_source();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("Feeder.fmu");
+    export(&mo, "TCLGrid.Feeder", &out, &BuildOptions::default()).unwrap();
+    let fmu = Fmu::open(&out).unwrap();
+    let variability = |name: &str| fmu.variable(name).unwrap().variability;
+    for name in [
+        "P_ref_height",
+        "P_ref_step",
+        "t_ref_step",
+        "v_min",
+        "v_max",
+        "T_v",
+        "tcl[1].u",
+        "tcl[20].u",
+        "tcl[7].R",
+        "tcl[7].C",
+        "tcl[7].g0",
+        "tcl[7].theta_a",
+        "tcl[7].theta_min",
+        "tcl[7].theta_max",
+        "tcl[7].range",
+    ] {
+        assert_eq!(variability(name), fmi2::Variability::Tunable, "{name}");
+    }
+    for name in ["tcl[7].theta_start", "tcl[7].on_start"] {
+        assert_eq!(variability(name), fmi2::Variability::Fixed, "{name}");
+    }
+    // the importer lets tunable parameters be set in step mode, fixed ones not
+    let mut inst = fmu.instantiate("feeder", false, false).unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    inst.do_step(0.0, 1.0).unwrap();
+    inst.set_real_by_name("tcl[7].u", 0.5).unwrap();
+    let e = inst
+        .set_real_by_name("tcl[7].theta_start", 20.0)
+        .unwrap_err();
+    assert!(matches!(e, fmi2::Fmi2Error::SetNotAllowed { .. }), "{e}");
+    assert!(e.to_string().contains("tunable"), "{e}");
+    inst.do_step(1.0, 1.0).unwrap();
+}
+
+const TIMER: &str = "model Timer \"a time event rescheduled at every event\"
+  parameter Real period = 0.7;
+  discrete Real count(start = 0, fixed = true);
+  discrete Real t_next(start = period, fixed = true);
+  Real x(start = 0, fixed = true);
+equation
+  der(x) = count;
+  when time >= pre(t_next) then
+    count = pre(count) + 1;
+    t_next = time + period;
+  end when;
+end Timer;
+";
+
+#[test]
+fn a_time_event_scheduled_by_a_when_fires_exactly_at_its_time() {
+    // `when time >= pre(t_next)` with `t_next = time + period`: events at
+    // exactly period, period + period, ... (the same additions, to the
+    // bit), inside the 0.4 s communication steps and at their ends (140
+    // events up to t = 100 s); x integrates the staircase count.
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = Fmu::open(export_source(dir.path(), TIMER, "Timer")).unwrap();
+    let mut inst = fmu.instantiate("timer", false, true).unwrap();
+    inst.set_debug_logging(true, &["logEvents"]).unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    for k in 0..250 {
+        inst.do_step(k as f64 * 0.4, 0.4).unwrap();
+    }
+    let times: Vec<f64> = inst
+        .take_log()
+        .iter()
+        .filter_map(|r| {
+            let rest = r.message.strip_prefix("event at t=")?;
+            let (t, what) = rest.split_once(": ")?;
+            what.starts_with("count =").then(|| t.parse().unwrap())
+        })
+        .collect();
+    let mut want = Vec::new();
+    let mut t = 0.7f64;
+    while t <= 100.0 {
+        want.push(t);
+        t += 0.7;
+    }
+    assert_eq!(times, want, "event times to the bit");
+    assert_eq!(inst.get_real_by_name("count").unwrap(), want.len() as f64);
+    // x(100) = sum over events of (100 - t_i)
+    let x = inst.get_real_by_name("x").unwrap();
+    let exact: f64 = want.iter().map(|t| 100.0 - t).sum();
+    assert!((x - exact).abs() <= 1e-9, "x(100) = {x}, exact {exact}");
+}
