@@ -13,13 +13,21 @@ scripts/setup_python.sh
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 
-echo "== cargo clippy"
-cargo clippy --workspace --all-targets --release -- -D warnings
-# The step_overhead bench needs fmi2's bench-internals feature.
-cargo clippy -p fmi2 --all-targets --release --features bench-internals -- -D warnings
-
-echo "== cargo test"
+echo "== cargo test, linted by clippy while it builds"
+# Clippy runs inside the test build: cargo applies RUSTC_WORKSPACE_WRAPPER
+# to the workspace's own crates only, and clippy-driver compiles them like
+# rustc while it lints (what `cargo clippy` does over `cargo check`). The
+# workspace is then compiled once for both; a separate `cargo clippy
+# --release` checks every dependency again, about 3 minutes of a clean CI
+# run. Same lints and levels as `cargo clippy --workspace --all-targets
+# --release -- -D warnings` (the benches are built, not run, to lint them).
+clippy_driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver)
+export RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS="-Dwarnings"
 cargo test --workspace --release
+cargo build --workspace --release --benches
+# The step_overhead bench needs fmi2's bench-internals feature.
+cargo build -p fmi2 --release --benches --features bench-internals
+unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 
 echo "== fmpy cross-checks"
 # `cargo test` built target/release/tclrl for the end-to-end tests; reuse it

@@ -26,6 +26,7 @@ TOOLS = {
     "tclrl-fmu": ("tclrl", 20_000),
     "tclrl-vec1": ("tclrl", 20_000),
     "tclrl-vec2": ("tclrl", 20_000),
+    "tclrl-step-times": ("tclrl", 20_000),
     "tclrl-vec1-native": ("tclrl", 100_000),
     "tclrl-vec2-native": ("tclrl", 100_000),
     "tclrl-reset": ("tclrl", 20_000),
@@ -69,6 +70,9 @@ def ratios(r):
         "overhead_fmu_us": r["tclrl-fmu"]["us_per_step"] - r["tclrl-fmu"]["rust_us_per_step"],
         "vec2_vs_vec1_fmu": r["tclrl-vec2"]["steps_per_s"] / r["tclrl-vec1"]["steps_per_s"],
         "two_processes_vs_vec1_fmu": r["two-processes"]["steps_per_s"] / r["tclrl-vec1"]["steps_per_s"],
+        # A synchronous step of two waits for the slower one: the speed-up
+        # no hand-off, however cheap, can exceed on this FMU's step times.
+        "sync_ceiling_vec2_fmu": r["tclrl-step-times"]["sync_ceiling_2"],
         "vec2_vs_feederenv_fmu": r["tclrl-vec2"]["steps_per_s"] / single_fmu,
         "vec2_vs_vec1_native": r["tclrl-vec2-native"]["steps_per_s"] / r["tclrl-vec1-native"]["steps_per_s"],
         "vec2_vs_feederenv_native": r["tclrl-vec2-native"]["steps_per_s"] / single_native,

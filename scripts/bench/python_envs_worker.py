@@ -10,6 +10,11 @@
         sub-environments: steps per second summed over sub-environments
         (autoresets included, as a VectorEnv user pays them).
 --tool tclrl-vec2-native          the same over the native feeder.
+--tool tclrl-step-times           tclrl.VectorEnv(1) over the FMU, each
+        vector step timed on its own: the mean step, and the mean of the
+        larger of two steps drawn independently from those times, i.e. what
+        a synchronous vector step of two sub-environments costs with a free
+        hand-off; their ratio is the ceiling of VectorEnv(2)'s speed-up.
 --tool tclrl-reset                tclrl.FeederEnv(fmu).reset() per call.
 --tool fmugym                     fmugym's env (fmugym_feeder.py) on the same
         FMU, the same random actions, one long episode (fmugym's own resets
@@ -84,6 +89,30 @@ def tclrl_vector(backend, fmu, width, n):
     return {"steps_per_s": width * n / wall, "us_per_vector_step": 1e6 * wall / n, "cpu_us_per_vector_step": 1e6 * cpu / n}
 
 
+def tclrl_step_times(fmu, n):
+    import tclrl
+
+    venv = tclrl.VectorEnv(tclrl.feeder_spec("fmu", fmu=fmu), 1)
+    acts = actions(n, width=1)
+    venv.reset(seed=0)
+    step, clock = venv.step, time.perf_counter
+    times = np.empty(n)
+    for i, a in enumerate(acts):
+        t = clock()
+        step(a)
+        times[i] = clock() - t
+    venv.close()
+    rng = np.random.default_rng(1)
+    larger = np.maximum(times[rng.permutation(n)], times[rng.permutation(n)])
+    return {
+        "mean_us": 1e6 * times.mean(),
+        "p10_us": 1e6 * np.percentile(times, 10),
+        "p90_us": 1e6 * np.percentile(times, 90),
+        "mean_of_larger_of_two_us": 1e6 * larger.mean(),
+        "sync_ceiling_2": 2 * times.mean() / larger.mean(),
+    }
+
+
 def tclrl_reset(fmu, n):
     import tclrl
 
@@ -141,6 +170,8 @@ def main():
         r = tclrl_vector("native", a.fmu, 1, a.steps)
     elif t == "tclrl-vec2-native":
         r = tclrl_vector("native", a.fmu, 2, a.steps)
+    elif t == "tclrl-step-times":
+        r = tclrl_step_times(a.fmu, a.steps)
     elif t == "tclrl-reset":
         r = tclrl_reset(a.fmu, a.steps)
     elif t == "fmugym":

@@ -28,14 +28,16 @@ fn job(r: &mut Record, work: &Duration) {
 }
 
 fn percentiles(name: &str, mut v: Vec<f64>) {
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
     v.sort_by(f64::total_cmp);
     let at = |q: f64| v[((v.len() - 1) as f64 * q) as usize];
     println!(
-        "{name:<32} p10 {:6.2}  p50 {:6.2}  p90 {:6.2}  p99 {:6.2} µs",
+        "{name:<32} mean {mean:6.2}  p10 {:6.2}  p50 {:6.2}  p90 {:6.2}  p99 {:6.2}  p99.9 {:7.2} µs",
         at(0.1),
         at(0.5),
         at(0.9),
-        at(0.99)
+        at(0.99),
+        at(0.999)
     );
 }
 
@@ -60,10 +62,10 @@ fn main() {
         busy_for(gap);
     }
     let per_job = t.elapsed().as_secs_f64() * 1e6 / jobs as f64;
+    let us = |d: Duration| d.as_secs_f64() * 1e6;
     let ideal = (work + gap).as_secs_f64() * 1e6;
     println!("{per_job:.2} µs per job ({work:?} of work on each share + {gap:?} gap: ideal {ideal:.2} µs)");
     let shares = crew.shares();
-    let us = |d: Duration| d.as_secs_f64() * 1e6;
     let (own, worker) = (&shares[0], &shares[1]);
     percentiles(
         "caller starts its share after",
@@ -73,6 +75,12 @@ fn main() {
         "worker starts its share after",
         (0..jobs)
             .map(|i| us(worker.starts[i] - posted[i]))
+            .collect(),
+    );
+    percentiles(
+        "worker's job took",
+        (0..jobs)
+            .map(|i| us(worker.ends[i] - worker.starts[i]))
             .collect(),
     );
     percentiles(
