@@ -21,6 +21,9 @@ echo "== cargo test, linted by clippy while it builds"
 # --release` checks every dependency again, about 3 minutes of a clean CI
 # run. Same lints and levels as `cargo clippy --workspace --all-targets
 # --release -- -D warnings` (the benches are built, not run, to lint them).
+# The wrapper is not part of cargo's fingerprint: a crate already built
+# without it is not linted again (CI builds from a clean clone; locally,
+# run `cargo clippy` as well).
 clippy_driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver)
 export RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS="-Dwarnings"
 cargo test --workspace --release
@@ -28,6 +31,11 @@ cargo build --workspace --release --benches
 # The step_overhead bench needs fmi2's bench-internals feature.
 cargo build -p fmi2 --release --benches --features bench-internals
 unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
+
+echo "== the Python module's build reuses the test build"
+# Fails, naming the features to add to crates/py/Cargo.toml, when maturin
+# would compile the workspace a second time.
+python3 scripts/check_shared_build.py
 
 echo "== fmpy cross-checks"
 # `cargo test` built target/release/tclrl for the end-to-end tests; reuse it

@@ -1,9 +1,11 @@
 """VectorEnv: Gymnasium 1.x next-step autoreset, seeds, parallel stepping."""
 
 import bisect
+import os
 import sys
 import threading
 import time
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -69,6 +71,32 @@ def test_more_sub_environments_than_cores_each_replay_their_single_environment()
                 sobs, srew, sterm, strunc, _ = env.step(int(actions[i]))
                 assert vrew[i] == srew and vterm[i] == sterm and vtrunc[i] == strunc
             assert np.array_equal(vobs[i], sobs)
+    venv.close()
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_forked_child_gets_an_error_not_a_hang_from_its_parents_vector_env():
+    venv = tclrl.VectorEnv(tclrl.feeder_spec(dt=5.0, length=20.0), 2)
+    venv.reset(seed=1)
+    read, write = os.pipe()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # fork of a multi-threaded process
+        pid = os.fork()
+    if pid == 0:
+        os.close(read)
+        try:
+            venv.step([0, 0])
+            message = b"stepped"
+        except tclrl.TclrlError as e:
+            message = str(e).encode()
+        os.write(write, message)
+        os._exit(0)
+    os.close(write)
+    with os.fdopen(read, "rb") as f:
+        message = f.read().decode()
+    os.waitpid(pid, 0)
+    assert "forked process" in message and "spawn" in message, message
+    venv.step([0, 0])  # the parent's threads are untouched
     venv.close()
 
 

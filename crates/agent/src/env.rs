@@ -6,7 +6,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use simulator::{ResetStrategy, SimError, Simulator, StepOutcome, VarId};
+use simulator::{Causality, ResetStrategy, SimError, Simulator, StepOutcome, VarId};
 
 use crate::error::AgentError;
 use crate::expr::{Expression, Parsed};
@@ -326,10 +326,17 @@ impl Compiled {
             ),
         }
         // Reset strategy.
-        let draws_need_init = draws
-            .iter()
-            .flat_map(|d| d.ids.iter())
-            .any(|&id| !table.get(id).settable_during_run());
+        // A snapshot can only take draws that may be set after
+        // initialisation; `auto` takes it only for inputs: a drawn
+        // parameter, even a tunable one, may feed relations and `when`
+        // clauses that initialisation evaluates without firing, so it is
+        // applied by a fresh initialisation unless `reset = "snapshot"`
+        // asks otherwise.
+        let settable = |id: &VarId| table.get(*id).settable_during_run();
+        let input = |id: &VarId| table.get(*id).causality == Causality::Input;
+        let drawn = || draws.iter().flat_map(|d| d.ids.iter());
+        let draws_need_init = !drawn().all(settable);
+        let auto_needs_init = !drawn().all(|id| settable(id) && input(id));
         let strategy = match spec.reset.fixed() {
             Some(s) if !s.allowed(caps) => {
                 return Err(cfg_err(format!(
@@ -343,7 +350,7 @@ impl Compiled {
                 ))
             }
             Some(s) => s,
-            None => ResetStrategy::choose(caps, draws_need_init),
+            None => ResetStrategy::choose(caps, auto_needs_init),
         };
         Ok(Compiled {
             spec: spec.clone(),

@@ -39,8 +39,9 @@ pub enum FmuInterface {
 #[serde(rename_all = "snake_case")]
 pub enum ResetChoice {
     /// From the model's capabilities: a snapshot after initialisation when
-    /// the model can take one and every randomized variable may be set
-    /// after initialisation, else `reset`, else `reinstantiate`.
+    /// the model can take one and every randomized variable is an input,
+    /// else `reset`, else `reinstantiate`. (A tunable parameter may feed
+    /// what initialisation computes; `Snapshot` sets it after restoring.)
     #[default]
     Auto,
     Snapshot,

@@ -436,10 +436,11 @@ fn resampling_u_through_the_environment_matches_the_native_feeder() {
     );
 }
 
-/// With `u` tunable, `reset = "auto"` on the FMU restores the snapshot taken
-/// after initialisation and sets the new `u`s (in step mode) instead of
-/// `fmi2Reset` and a fresh initialisation: the episodes are the same to the
-/// bit, u re-drawn during the run or not.
+/// With `u` tunable, `reset = "snapshot"` on the FMU restores the snapshot
+/// taken after initialisation and sets the new `u`s (in step mode) instead
+/// of `fmi2Reset` and a fresh initialisation: the episodes are the same to
+/// the bit, u re-drawn during the run or not. (`auto` picks `fmi2Reset`
+/// for drawn parameters.)
 #[test]
 fn snapshot_resets_with_tunable_u_give_the_episodes_of_fmi2_reset() {
     use agent::spec::ResetChoice;
@@ -470,8 +471,10 @@ fn snapshot_resets_with_tunable_u_give_the_episodes_of_fmi2_reset() {
             }
             out
         };
-        let snapshot = episodes(ResetChoice::Auto, ResetStrategy::Snapshot);
+        let snapshot = episodes(ResetChoice::Snapshot, ResetStrategy::Snapshot);
         let reset = episodes(ResetChoice::Reset, ResetStrategy::Reset);
+        let auto = episodes(ResetChoice::Auto, ResetStrategy::Reset);
+        assert!(auto == reset);
         assert!(
             snapshot == reset,
             "u re-drawn every {redraw:?} s: episodes differ"

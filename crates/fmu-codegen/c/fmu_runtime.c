@@ -504,6 +504,9 @@ static fmi2Status integrate(Instance *c, double t_end) {
             }
         }
         if (h <= 8.0 * DBL_EPSILON * fabs(t) || !(h > 0.0)) {
+            /* what is left of the communication step is within rounding of
+             * t (an event just before t_end): nothing to integrate */
+            if (last && h > 0.0) break;
             LOG_ERROR(c, "step size %g too small at t=%.17g", h, t);
             return fmi2Error;
         }

@@ -48,8 +48,8 @@ impl Signal {
     }
 
     /// Wait until the value is at least `target`; returns it. Spins for
-    /// [`PURE_SPIN`], then yields the core between checks (so that on a
-    /// busy machine the thread it waits for can run) until [`SPIN`], then
+    /// [`PURE_SPIN`], then also yields the core every 64 checks (so that on
+    /// a busy machine the thread it waits for can run) until [`SPIN`], then
     /// sleeps.
     fn wait_for(&self, target: u64) -> u64 {
         let start = Instant::now();
@@ -116,7 +116,10 @@ struct Mailbox<J> {
 
 /// Worker threads that each own one share of the data (`T`) and run the
 /// same job (`J`) on it when [`Crew::run`] is called; the calling thread
-/// runs the job on share 0.
+/// runs the job on share 0. Each crew has threads of its own (sized by its
+/// caller, one per core for a vector environment): several crews stepping
+/// at once share the cores, and their spinning then costs more than it
+/// saves.
 pub struct Crew<T: Send + 'static, J: Send + Sync + 'static> {
     shares: Vec<Arc<Share<T, J>>>,
     threads: Vec<JoinHandle<()>>,
@@ -190,6 +193,16 @@ impl<T: Send + 'static, J: Send + Sync + 'static> Crew<T, J> {
 
 /// A worker's life: wait for a job, run it on the share, report it done.
 fn serve<T, J>(share: &Share<T, J>, work: fn(&mut T, &J)) {
+    /// Reports the job done however the worker leaves it, so that the
+    /// caller never waits for a thread that is gone: if something escapes
+    /// the `catch_unwind` below (a panic payload whose drop panics), the
+    /// unwinding thread still publishes.
+    struct Done<'a>(&'a Signal, u64);
+    impl Drop for Done<'_> {
+        fn drop(&mut self) {
+            self.0.publish(self.1);
+        }
+    }
     let mut seen = 0;
     loop {
         seen = share.mailbox.posted.wait_for(seen + 1);
@@ -197,11 +210,12 @@ fn serve<T, J>(share: &Share<T, J>, work: fn(&mut T, &J)) {
             return;
         }
         let job = lock(&share.mailbox.job).take();
+        let done = Done(&share.done, seen);
         if let Some(job) = &job {
             let mut data = lock(&share.data);
             let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&mut data, job)));
         }
-        share.done.publish(seen);
+        drop(done);
         // Dropped after the caller is told: the job's last reference may
         // free it here, off the caller's path.
         drop(job);
@@ -235,16 +249,17 @@ mod tests {
 
     #[test]
     fn every_share_runs_every_job_once_in_order() {
-        let mut crew = Crew::new(vec![vec![0u64; 3], vec![10; 2], vec![100]], add, "t").unwrap();
+        fn log(share: &mut Vec<u64>, job: &u64) {
+            share.push(*job);
+        }
+        let mut crew = Crew::new(vec![Vec::new(), Vec::new(), Vec::new()], log, "t").unwrap();
         for j in 1..=1000u64 {
             crew.run(j);
         }
-        let total = 1000 * 1001 / 2;
-        let got: Vec<Vec<u64>> = crew.shares().iter().map(|s| s.to_vec()).collect();
-        assert_eq!(
-            got,
-            vec![vec![total; 3], vec![10 + total; 2], vec![100 + total]]
-        );
+        let want: Vec<u64> = (1..=1000).collect();
+        for share in crew.shares() {
+            assert_eq!(*share, want);
+        }
     }
 
     #[test]
@@ -284,11 +299,14 @@ mod tests {
     }
 
     #[test]
-    fn dropping_a_crew_joins_its_workers_and_frees_their_shares() {
+    fn dropping_a_crew_with_a_sleeping_worker_joins_it_and_frees_the_shares() {
         let token = Arc::new(());
         fn touch(_: &mut Arc<()>, _: &u64) {}
-        let crew = Crew::new(vec![Arc::clone(&token), Arc::clone(&token)], touch, "t").unwrap();
+        let mut crew = Crew::new(vec![Arc::clone(&token), Arc::clone(&token)], touch, "t").unwrap();
         assert_eq!(Arc::strong_count(&token), 3);
+        crew.run(1);
+        // Long enough for the worker to have gone from spinning to sleeping.
+        std::thread::sleep(SPIN * 20);
         drop(crew);
         assert_eq!(Arc::strong_count(&token), 1);
     }

@@ -122,10 +122,20 @@ pub struct PyVecEnv {
     crew: Option<Crew<Share, Job>>,
     num_envs: usize,
     layout: Layout,
+    /// The process that started the threads: a child made by `fork` has
+    /// the environments' memory but not their threads.
+    pid: u32,
 }
 
 impl PyVecEnv {
     fn crew(&mut self) -> PyResult<&mut Crew<Share, Job>> {
+        if std::process::id() != self.pid {
+            return Err(crate::errors::TclrlError::new_err(format!(
+                "this VectorEnv was created in process {} and its threads do not exist in this forked process {}: create the VectorEnv in the process that steps it (e.g. multiprocessing's \"spawn\" start method)",
+                self.pid,
+                std::process::id()
+            )));
+        }
         self.crew
             .as_mut()
             .ok_or_else(|| ResetNeeded::new_err("the vector environment is closed"))
@@ -214,6 +224,16 @@ impl Outcome {
     }
 }
 
+impl Drop for PyVecEnv {
+    /// In a forked child the threads to join do not exist: the crew (and
+    /// the parent's model instances in it) is left alone.
+    fn drop(&mut self) {
+        if std::process::id() != self.pid {
+            std::mem::forget(self.crew.take());
+        }
+    }
+}
+
 #[pymethods]
 impl PyVecEnv {
     #[new]
@@ -268,6 +288,7 @@ impl PyVecEnv {
             crew: Some(crew),
             num_envs,
             layout,
+            pid: std::process::id(),
         })
     }
 
@@ -360,7 +381,9 @@ impl PyVecEnv {
 
     /// Free every model instance; further calls raise.
     fn close(&mut self, py: Python<'_>) {
-        if let Some(crew) = self.crew.take() {
+        if std::process::id() != self.pid {
+            std::mem::forget(self.crew.take());
+        } else if let Some(crew) = self.crew.take() {
             // Joining the threads needs no GIL.
             py.detach(|| drop(crew));
         }
