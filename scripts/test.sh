@@ -27,9 +27,11 @@ echo "== cargo test, linted by clippy while it builds"
 clippy_driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver)
 export RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS="-Dwarnings"
 cargo test --workspace --release
-cargo build --workspace --release --benches
+# `cargo test` resolves features as the test build did (`cargo build
+# --benches` would not, and would compile much of the tree again).
+cargo test --workspace --release --benches --no-run
 # The step_overhead bench needs fmi2's bench-internals feature.
-cargo build -p fmi2 --release --benches --features bench-internals
+cargo test -p fmi2 --release --benches --no-run --features bench-internals
 unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 
 echo "== the Python module's build reuses the test build"
