@@ -20,19 +20,13 @@ echo "== cargo test, linted by clippy while it builds"
 # workspace is then compiled once for both; a separate `cargo clippy
 # --release` checks every dependency again, about 3 minutes of a clean CI
 # run. Same lints and levels as `cargo clippy --workspace --all-targets
-# --release -- -D warnings` (the benches are built, not run, to lint them).
-# The wrapper is not part of cargo's fingerprint: a crate already built
-# without it is not linted again (CI builds from a clean clone; locally,
-# run `cargo clippy` as well).
+# --release -- -D warnings`, for every target `cargo test` builds and the
+# Python module (the benches are left to that command: building them here
+# costs 2.5 minutes). The wrapper is part of cargo's fingerprint, so it
+# stays set for maturin's build below, which then reuses these artifacts.
 clippy_driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver)
 export RUSTC_WORKSPACE_WRAPPER="$clippy_driver" CLIPPY_ARGS="-Dwarnings"
 cargo test --workspace --release
-# `cargo test` resolves features as the test build did (`cargo build
-# --benches` would not, and would compile much of the tree again).
-cargo test --workspace --release --benches --no-run
-# The step_overhead bench needs fmi2's bench-internals feature.
-cargo test -p fmi2 --release --benches --no-run --features bench-internals
-unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 
 echo "== the Python module's build reuses the test build"
 # Fails, naming the features to add to crates/py/Cargo.toml, when maturin
@@ -49,4 +43,5 @@ echo "== python package (pip install ./python with maturin) and its tests"
 # the venv's (scripts/requirements.txt), so no build isolation is needed.
 PATH="$PWD/.venv/bin:$PATH" .venv/bin/python -m pip install --quiet --disable-pip-version-check \
     --no-build-isolation --no-deps --force-reinstall ./python
+unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 TCLRL_BIN="$PWD/target/release/tclrl" .venv/bin/python -m pytest -q python/tests
