@@ -107,6 +107,15 @@ struct Share<T, J> {
     data: Mutex<T>,
 }
 
+impl<T, J> Share<T, J> {
+    /// Run `job` on the data, catching a panic (the job then counts as
+    /// done; what `work` recorded in the data is all the caller learns).
+    fn work_on(&self, work: fn(&mut T, &J), job: &J) {
+        let mut data = lock(&self.data);
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&mut data, job)));
+    }
+}
+
 struct Mailbox<J> {
     job: Mutex<Option<Arc<J>>>,
     /// Raised by the caller: job number `n` is in the mailbox.
@@ -175,10 +184,7 @@ impl<T: Send + 'static, J: Send + Sync + 'static> Crew<T, J> {
             share.mailbox.posted.publish(n);
         }
         if let Some(own) = self.shares.first() {
-            let mut data = lock(&own.data);
-            let work = self.work;
-            let _ =
-                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&mut data, &job)));
+            own.work_on(self.work, &job);
         }
         for share in self.shares.iter().skip(1) {
             share.done.wait_for(n);
@@ -212,8 +218,7 @@ fn serve<T, J>(share: &Share<T, J>, work: fn(&mut T, &J)) {
         let job = lock(&share.mailbox.job).take();
         let done = Done(&share.done, seen);
         if let Some(job) = &job {
-            let mut data = lock(&share.data);
-            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(&mut data, job)));
+            share.work_on(work, job);
         }
         drop(done);
         // Dropped after the caller is told: the job's last reference may

@@ -128,8 +128,25 @@ pub struct PyVecEnv {
 }
 
 impl PyVecEnv {
+    /// This is a child made by `fork`: the threads are the parent's.
+    fn in_forked_child(&self) -> bool {
+        std::process::id() != self.pid
+    }
+
+    /// The crew, taken out to be dropped (its drop joins the threads); in
+    /// a forked child the threads to join do not exist, so the crew (and
+    /// the parent's model instances in it) is left alone instead.
+    fn take_crew(&mut self) -> Option<Crew<Share, Job>> {
+        let crew = self.crew.take();
+        if self.in_forked_child() {
+            std::mem::forget(crew);
+            return None;
+        }
+        crew
+    }
+
     fn crew(&mut self) -> PyResult<&mut Crew<Share, Job>> {
-        if std::process::id() != self.pid {
+        if self.in_forked_child() {
             return Err(crate::errors::TclrlError::new_err(format!(
                 "this VectorEnv was created in process {} and its threads do not exist in this forked process {}: create the VectorEnv in the process that steps it (e.g. multiprocessing's \"spawn\" start method)",
                 self.pid,
@@ -144,10 +161,11 @@ impl PyVecEnv {
     /// Run `job` on every sub-environment and gather what it produced,
     /// without the GIL; raise the first sub-environment's error, if any.
     fn run(&mut self, py: Python<'_>, job: Job) -> PyResult<Outcome> {
+        let (num_envs, obs_size) = (self.num_envs, self.layout.observation_names.len());
         let crew = self.crew()?;
         let out = py.detach(|| {
             crew.run(job);
-            Outcome::gather(crew)
+            Outcome::gather(crew, num_envs, obs_size)
         });
         match &out.error {
             Some((i, kind, text)) => Err(raise(*kind, format!("sub-environment {i}: {text}"))),
@@ -171,13 +189,13 @@ struct Outcome {
 
 impl Outcome {
     /// One pass over the shares (each is locked once).
-    fn gather(crew: &Crew<Share, Job>) -> Outcome {
+    fn gather(crew: &Crew<Share, Job>, num_envs: usize, obs_size: usize) -> Outcome {
         let mut out = Outcome {
-            obs: Vec::new(),
-            rewards: Vec::new(),
-            terminated: Vec::new(),
-            truncated: Vec::new(),
-            reset_seeds: Vec::new(),
+            obs: Vec::with_capacity(num_envs * obs_size),
+            rewards: Vec::with_capacity(num_envs),
+            terminated: Vec::with_capacity(num_envs),
+            truncated: Vec::with_capacity(num_envs),
+            reset_seeds: Vec::with_capacity(num_envs),
             error: None,
         };
         for share in crew.shares() {
@@ -225,12 +243,8 @@ impl Outcome {
 }
 
 impl Drop for PyVecEnv {
-    /// In a forked child the threads to join do not exist: the crew (and
-    /// the parent's model instances in it) is left alone.
     fn drop(&mut self) {
-        if std::process::id() != self.pid {
-            std::mem::forget(self.crew.take());
-        }
+        drop(self.take_crew());
     }
 }
 
@@ -381,9 +395,7 @@ impl PyVecEnv {
 
     /// Free every model instance; further calls raise.
     fn close(&mut self, py: Python<'_>) {
-        if std::process::id() != self.pid {
-            std::mem::forget(self.crew.take());
-        } else if let Some(crew) = self.crew.take() {
+        if let Some(crew) = self.take_crew() {
             // Joining the threads needs no GIL.
             py.detach(|| drop(crew));
         }
