@@ -11,65 +11,8 @@ use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use common::hostile::{assert_still_fifo, fails, mkfifo, ok, run, s, stderr};
 use common::{fixture_fmu, root};
-
-/// `tclrl args...` from the repository root with a private cache and temp
-/// dir and extra environment variables.
-fn run(home: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
-    let tmp = home.join("tmp");
-    std::fs::create_dir_all(&tmp).unwrap();
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_tclrl"));
-    cmd.args(args)
-        .current_dir(root())
-        .env("TCLRL_CACHE_DIR", home.join("cache"))
-        .env("TMPDIR", &tmp);
-    for (k, v) in env {
-        cmd.env(k, v);
-    }
-    cmd.output().expect("running tclrl")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn ok(home: &Path, args: &[&str]) -> Output {
-    let out = run(home, args, &[]);
-    assert!(
-        out.status.success(),
-        "tclrl {} failed:\n{}",
-        args.join(" "),
-        stderr(&out)
-    );
-    out
-}
-
-/// The error message of a run that must fail (exit status 1, not a signal).
-fn fails(home: &Path, args: &[&str], env: &[(&str, &str)]) -> String {
-    let out = run(home, args, env);
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "tclrl {} did not fail cleanly:\n{}",
-        args.join(" "),
-        stderr(&out)
-    );
-    stderr(&out)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn mkfifo(path: &Path) {
-    let status = Command::new("mkfifo").arg(path).status().unwrap();
-    assert!(status.success());
-}
-
-fn assert_still_fifo(path: &Path) {
-    let t = std::fs::symlink_metadata(path).unwrap().file_type();
-    assert!(t.is_fifo(), "{} was replaced: {t:?}", path.display());
-}
 
 // -- 1. outputs -------------------------------------------------------------
 
