@@ -12,6 +12,7 @@
 //! reports the others as warnings; [`super::ModelDescription::validate`]
 //! returns them all.
 
+use std::cell::Cell;
 use std::collections::{HashMap, HashSet};
 use std::fmt;
 
@@ -90,9 +91,14 @@ pub(crate) fn check(input: &[u8], parsed: &Parsed) -> Vec<Problem> {
 }
 
 /// Byte offset -> line, in O(log n) per lookup (the checks may report on
-/// thousands of variables).
+/// thousands of variables), and column, counted on from the previous
+/// lookup when it is on the same line and not after this one: problems
+/// come in document order, often many at one element, and counting each
+/// column from its line's start is quadratic on a one-line document.
 struct LineIndex {
     line_starts: Vec<usize>,
+    /// The previous lookup: (offset, line, column).
+    last: Cell<(usize, usize, usize)>,
 }
 
 impl LineIndex {
@@ -105,14 +111,24 @@ impl LineIndex {
                 .filter(|(_, &b)| b == b'\n')
                 .map(|(i, _)| i + 1),
         );
-        LineIndex { line_starts }
+        LineIndex {
+            line_starts,
+            last: Cell::new((0, 1, 1)),
+        }
     }
 
     fn line_column(&self, input: &[u8], offset: usize) -> (usize, usize) {
         let offset = offset.min(input.len());
         let line = self.line_starts.partition_point(|&s| s <= offset);
-        let start = self.line_starts[line - 1];
+        let (last_offset, last_line, last_column) = self.last.get();
+        let (start, base) = if last_line == line && last_offset <= offset {
+            (last_offset, last_column - 1)
+        } else {
+            (self.line_starts[line - 1], 0)
+        };
         let (_, column) = line_column(&input[start..], offset - start);
+        let column = base + column;
+        self.last.set((offset, line, column));
         (line, column)
     }
 }

@@ -18,8 +18,10 @@
 
 use std::borrow::Cow;
 use std::cell::RefCell;
+use std::collections::HashSet;
 use std::str::FromStr;
 
+use quick_xml::events::attributes::Attribute;
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::Reader;
 
@@ -103,6 +105,12 @@ const ROOT_ORDER: &[(&[u8], usize)] = &[
     (b"ModelVariables", 6),
     (b"ModelStructure", 7),
 ];
+
+/// The most attributes accepted on one element: FMI 2.0 defines at most
+/// twelve on any element (the root's, `<Real>`'s), so a thousand leaves room for
+/// namespaces and vendor attributes while bounding the problems one
+/// element can produce.
+const MAX_ATTRIBUTES: usize = 1000;
 
 const ROOT_ATTRIBUTES: &[&[u8]] = &[
     b"fmiVersion",
@@ -212,22 +220,70 @@ impl<'a> Parser<'a> {
     /// borrowed from the element (no copy unless the value has escapes).
     fn attributes<'e>(&self, e: &'e BytesStart<'a>) -> PResult<Vec<(&'e [u8], Cow<'e, str>)>> {
         let mut out = Vec::with_capacity(8);
-        for attr in e.attributes() {
-            let attr = attr.map_err(|err| self.attr_error(err))?;
+        for attr in self.checked_attributes(e)? {
             let value = attr.unescape_value().map_err(|err| self.xml_error(err))?;
-            out.push((attr.key.into_inner(), value));
+            let Attribute { key, .. } = attr;
+            out.push((key.into_inner(), value));
+        }
+        Ok(out)
+    }
+
+    /// Every attribute of `e`, refusing more than [`MAX_ATTRIBUTES`] and a
+    /// name given twice. quick-xml's own duplicate check compares each
+    /// attribute with every earlier one (100 000 attributes took 21 s), so
+    /// it is off and duplicates are found here in linear time.
+    fn checked_attributes<'e>(&self, e: &'e BytesStart<'a>) -> PResult<Vec<Attribute<'e>>> {
+        let mut iter = e.attributes();
+        iter.with_checks(false);
+        let mut out: Vec<Attribute<'e>> = Vec::with_capacity(8);
+        for attr in iter {
+            let attr = attr.map_err(|err| self.attr_error(err))?;
+            if out.len() == MAX_ATTRIBUTES {
+                return Err(self.invalid(format!(
+                    "<{}> has more than {MAX_ATTRIBUTES} attributes (FMI 2.0 defines at most \
+                     12 on any element); refusing to read it",
+                    lossy(e.name().as_ref()),
+                )));
+            }
+            out.push(attr);
+        }
+        let duplicate = if out.len() <= 16 {
+            // The usual handful: pairwise beats hashing.
+            out.iter()
+                .enumerate()
+                .find(|(i, a)| out[..*i].iter().any(|b| b.key == a.key))
+                .map(|(_, a)| a.key)
+        } else {
+            let mut seen = HashSet::with_capacity(out.len());
+            out.iter().find(|a| !seen.insert(a.key)).map(|a| a.key)
+        };
+        if let Some(key) = duplicate {
+            return Err(self.malformed_at(
+                self.element_pos,
+                format!(
+                    "<{}> has the attribute \"{}\" more than once",
+                    lossy(e.name().as_ref()),
+                    lossy(key.as_ref())
+                ),
+            ));
         }
         Ok(out)
     }
 
     /// Records every attribute of `e` outside `known`.
-    fn check_known_attributes(&self, element: &str, e: &BytesStart<'a>, known: &[&[u8]]) {
-        for attr in e.attributes().flatten() {
+    fn check_known_attributes(
+        &self,
+        element: &str,
+        e: &BytesStart<'a>,
+        known: &[&[u8]],
+    ) -> PResult<()> {
+        for attr in self.checked_attributes(e)? {
             let name = attr.key.into_inner();
             if !known.contains(&name) {
                 self.unknown_attribute(element, name);
             }
         }
+        Ok(())
     }
 
     fn parse_number<T: FromStr>(&self, element: &str, attr: &[u8], value: &str) -> PResult<T> {
@@ -425,7 +481,7 @@ impl<'a> Parser<'a> {
             model_structure: ModelStructure::default(),
         };
         drop(attrs);
-        self.check_known_attributes("fmiModelDescription", &e, ROOT_ATTRIBUTES);
+        self.check_known_attributes("fmiModelDescription", &e, ROOT_ATTRIBUTES)?;
 
         // Schema order and multiplicity of the root's children.
         let mut last_rank = 0;
@@ -489,7 +545,7 @@ impl<'a> Parser<'a> {
                 });
             }
             b"UnitDefinitions" => {
-                self.check_known_attributes("UnitDefinitions", &child, &[]);
+                self.check_known_attributes("UnitDefinitions", &child, &[])?;
                 self.children(child_empty, |p, unit, unit_empty| {
                     if unit.name().as_ref() == b"Unit" {
                         let u = p.parse_unit(&unit, unit_empty)?;
@@ -501,7 +557,7 @@ impl<'a> Parser<'a> {
                 })?;
             }
             b"TypeDefinitions" => {
-                self.check_known_attributes("TypeDefinitions", &child, &[]);
+                self.check_known_attributes("TypeDefinitions", &child, &[])?;
                 self.children(child_empty, |p, st, st_empty| {
                     if st.name().as_ref() == b"SimpleType" {
                         p.sources.type_definitions.push(p.element_pos);
@@ -514,7 +570,7 @@ impl<'a> Parser<'a> {
                 })?;
             }
             b"LogCategories" => {
-                self.check_known_attributes("LogCategories", &child, &[]);
+                self.check_known_attributes("LogCategories", &child, &[])?;
                 self.children(child_empty, |p, cat, cat_empty| {
                     if cat.name().as_ref() != b"Category" {
                         return p.skip_unknown("LogCategories", &cat, cat_empty);
@@ -553,7 +609,7 @@ impl<'a> Parser<'a> {
                 self.skip(&child, child_empty)?;
             }
             b"ModelVariables" => {
-                self.check_known_attributes("ModelVariables", &child, &[]);
+                self.check_known_attributes("ModelVariables", &child, &[])?;
                 self.children(child_empty, |p, sv, sv_empty| {
                     if sv.name().as_ref() == b"ScalarVariable" {
                         let offset = p.element_pos;
@@ -571,7 +627,7 @@ impl<'a> Parser<'a> {
             }
             b"ModelStructure" => {
                 self.sources.model_structure = self.element_pos;
-                self.check_known_attributes("ModelStructure", &child, &[]);
+                self.check_known_attributes("ModelStructure", &child, &[])?;
                 self.parse_model_structure(&mut md.model_structure, child_empty)?;
             }
             // VendorAnnotations: free content.
@@ -602,7 +658,7 @@ impl<'a> Parser<'a> {
             }
             seen[rank] = true;
             last_rank = last_rank.max(rank);
-            p.check_known_attributes(element, &list, &[]);
+            p.check_known_attributes(element, &list, &[])?;
             match rank {
                 0 => p.sources.outputs_list = Some(p.element_pos),
                 2 => p.sources.initial_unknowns_list = Some(p.element_pos),
@@ -632,7 +688,7 @@ impl<'a> Parser<'a> {
             if child.name().as_ref() != b"SourceFiles" {
                 return p.skip_unknown(element, &child, child_empty);
             }
-            p.check_known_attributes("SourceFiles", &child, &[]);
+            p.check_known_attributes("SourceFiles", &child, &[])?;
             p.children(child_empty, |p, file, file_empty| {
                 if file.name().as_ref() != b"File" {
                     return p.skip_unknown("SourceFiles", &file, file_empty);
@@ -899,11 +955,11 @@ impl<'a> Parser<'a> {
                     SimpleTypeKind::Integer(a)
                 }
                 b"Boolean" => {
-                    p.check_known_attributes("Boolean", &child, &[]);
+                    p.check_known_attributes("Boolean", &child, &[])?;
                     SimpleTypeKind::Boolean
                 }
                 b"String" => {
-                    p.check_known_attributes("String", &child, &[]);
+                    p.check_known_attributes("String", &child, &[])?;
                     SimpleTypeKind::String
                 }
                 b"Enumeration" => {

@@ -189,3 +189,69 @@ fn line_column_counts_characters_not_bytes() {
     assert_eq!(line_column(s, s.len() - 2), (2, 3));
     assert_eq!(line_column(s, 0), (1, 1));
 }
+
+/// `<ScalarVariable>` (line 5 of [`wrap`]) with `extra` after its name.
+fn variable_with(extra: &str) -> String {
+    wrap(&format!(
+        r#"<ScalarVariable name="a" valueReference="1"{extra}><Real/></ScalarVariable>"#
+    ))
+}
+
+#[test]
+fn a_repeated_attribute_is_malformed_xml_naming_the_element_and_the_attribute() {
+    // Few attributes (compared pairwise) and many (hashed): both found.
+    let few = err_text(&variable_with(r#" causality="input" causality="output""#));
+    let many: String = (0..500).map(|i| format!(r#" x{i}="1""#)).collect();
+    let many = err_text(&variable_with(&format!(r#"{many} x250="2""#)));
+    for e in [few, many] {
+        assert!(
+            e.starts_with("malformed modelDescription.xml at line 5"),
+            "{e}"
+        );
+        assert!(e.contains("<ScalarVariable>"), "{e}");
+        assert!(e.contains("more than once"), "{e}");
+    }
+    assert!(
+        err_text(&variable_with(r#" causality="input" causality="output""#))
+            .contains("\"causality\"")
+    );
+    // Also on an element whose attributes are only checked against the schema.
+    let e = err_text(&wrap("").replace("<ModelStructure/>", r#"<ModelStructure a="1" a="1"/>"#));
+    assert!(e.contains("<ModelStructure>") && e.contains("\"a\""), "{e}");
+}
+
+#[test]
+fn an_element_with_more_than_a_thousand_attributes_is_refused_with_its_line() {
+    let attrs = |n: usize| -> String { (0..n).map(|i| format!(r#" x{i}="1""#)).collect() };
+    // A thousand unknown attributes: read, each one a schema problem.
+    let xml = variable_with(&attrs(998));
+    assert!(ModelDescription::parse_str(&xml).is_ok());
+    let problems = ModelDescription::validate(xml.as_bytes());
+    assert_eq!(problems.len(), 998, "{:?}", problems.first());
+    assert!(problems.iter().all(|p| p.line == Some(5)));
+    // 100 000 (1.3 MB on one element): refused at the limit, at once.
+    let e = err_text(&variable_with(&attrs(100_000)));
+    assert!(e.contains("line 5"), "{e}");
+    assert!(
+        e.contains("<ScalarVariable> has more than 1000 attributes"),
+        "{e}"
+    );
+}
+
+#[test]
+fn columns_of_many_problems_on_one_long_line_are_right() {
+    // The whole document on one line: columns counted on from the previous
+    // problem must equal columns counted from the line's start.
+    let vars: String = (0..50)
+        .map(|i| format!(r#"<ScalarVariable name="v{i}" valueReference="{i}" bogus="1"><Real/></ScalarVariable>"#))
+        .collect();
+    let xml = wrap(&vars).replace('\n', " ");
+    let problems = ModelDescription::validate(xml.as_bytes());
+    assert_eq!(problems.len(), 50, "{problems:?}");
+    for (i, p) in problems.iter().enumerate() {
+        let at = xml
+            .find(&format!(r#"<ScalarVariable name="v{i}""#))
+            .unwrap();
+        assert_eq!((p.line, p.column), (Some(1), Some(at + 1)), "{p}");
+    }
+}
