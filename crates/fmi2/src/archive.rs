@@ -10,6 +10,8 @@ use std::fs;
 use std::io::{self, Read, Write};
 use std::path::{Component, Path, PathBuf};
 
+use sha2::{Digest, Sha256};
+
 use crate::error::Fmi2Error;
 
 /// Limits applied when opening an FMU, and where it is unpacked.
@@ -98,10 +100,12 @@ fn copy_limited(
 /// bytes of `modelDescription.xml`.
 #[derive(Debug, Clone)]
 pub(crate) struct Listing {
-    /// Every entry name as stored (after the safety checks).
+    /// Every entry name as stored (after the safety checks), each once.
     pub entries: Vec<String>,
     /// `modelDescription.xml` at the root, if present.
     pub model_description: Option<Vec<u8>>,
+    /// Names stored more than once with the same bytes.
+    pub identical_duplicates: Vec<String>,
 }
 
 /// Refuses anything but a regular file (through links), before opening:
@@ -133,7 +137,7 @@ pub(crate) fn check_regular(archive: &Path) -> Result<fs::Metadata, Fmi2Error> {
     Ok(meta)
 }
 
-fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, Fmi2Error> {
+fn open_zip(archive: &Path) -> Result<OpenedZip<io::BufReader<fs::File>>, Fmi2Error> {
     check_regular(archive)?;
     let file = fs::File::open(archive).map_err(|source| Fmi2Error::Io {
         path: archive.to_path_buf(),
@@ -142,36 +146,72 @@ fn open_zip(archive: &Path) -> Result<zip::ZipArchive<io::BufReader<fs::File>>, 
     zip_of(archive, io::BufReader::new(file))
 }
 
+/// An opened archive and the names it holds more than one identical copy
+/// of (see [`duplicates_in_central_directory`]).
+pub(crate) struct OpenedZip<R> {
+    pub zip: zip::ZipArchive<R>,
+    /// Entry names stored more than once with the same bytes (each once).
+    pub identical_duplicates: Vec<String>,
+}
+
 /// The zip directory of `reader` (the bytes of `archive`).
 pub(crate) fn zip_of<R: Read + io::Seek>(
     archive: &Path,
     mut reader: R,
-) -> Result<zip::ZipArchive<R>, Fmi2Error> {
+) -> Result<OpenedZip<R>, Fmi2Error> {
     // The zip crate keys its directory by name, so a second entry of the
     // same name would vanish from it: look in the raw directory first.
-    if let Some(entry) = duplicate_in_central_directory(&mut reader) {
-        return Err(Fmi2Error::InvalidEntryName {
+    let identical_duplicates = duplicates_in_central_directory(&mut reader).map_err(|entry| {
+        Fmi2Error::InvalidEntryName {
             entry,
-            reason: "duplicate entry name".into(),
-        });
+            reason: "duplicate entry name (the copies differ)".into(),
+        }
+    })?;
+    for name in &identical_duplicates {
+        log::debug!(
+            target: "fmi2::archive",
+            "{}: entry '{name}' is stored more than once, with the same bytes; one copy is used",
+            archive.display()
+        );
     }
-    zip::ZipArchive::new(reader).map_err(|e| Fmi2Error::NotAZip {
+    let zip = zip::ZipArchive::new(reader).map_err(|e| Fmi2Error::NotAZip {
         path: archive.to_path_buf(),
         reason: e.to_string(),
+    })?;
+    Ok(OpenedZip {
+        zip,
+        identical_duplicates,
     })
 }
 
-/// The first file name that occurs twice in the archive's central
-/// directory, read from the raw bytes (the end-of-central-directory record,
-/// then every file header). `None` when there is none, and for what this
-/// cannot read (a ZIP64 directory, a damaged one): the zip crate reports
-/// those. The reader is left at the start.
-fn duplicate_in_central_directory<R: Read + io::Seek>(reader: &mut R) -> Option<String> {
+/// One file header of the central directory, as far as duplicates are
+/// compared.
+struct RawEntry<'d> {
+    name: &'d [u8],
+    method: u16,
+    crc: u32,
+    compressed: u32,
+    uncompressed: u32,
+    /// Where the local header starts.
+    offset: u32,
+}
+
+/// The names that occur more than once in the archive's central directory,
+/// read from the raw bytes (the end-of-central-directory record, then every
+/// file header): `Ok` with the names whose copies are identical (the same
+/// compression method, CRC, sizes and stored bytes: harmless, as some FMU
+/// build tools write them), `Err` with the first name whose copies differ
+/// (which copy would be used is a matter of implementation). Nothing for
+/// what this cannot read (a ZIP64 directory, a damaged one): the zip crate
+/// reports those. The reader is left at the start.
+fn duplicates_in_central_directory<R: Read + io::Seek>(
+    reader: &mut R,
+) -> Result<Vec<String>, String> {
     const EOCD: &[u8] = b"PK\x05\x06";
     const FILE_HEADER: &[u8] = b"PK\x01\x02";
-    let u16_at = |b: &[u8], i: usize| u16::from_le_bytes([b[i], b[i + 1]]) as usize;
+    let u16_at = |b: &[u8], i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
     let u32_at = |b: &[u8], i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
-    let found = (|| -> Option<String> {
+    let found = (|| -> Option<Result<Vec<String>, String>> {
         let len = reader.seek(io::SeekFrom::End(0)).ok()?;
         // The record (22 bytes) and a comment of at most 64 KiB.
         let tail_len = len.min(22 + 65_535);
@@ -187,24 +227,98 @@ fn duplicate_in_central_directory<R: Read + io::Seek>(reader: &mut R) -> Option<
         reader.seek(io::SeekFrom::Start(offset.into())).ok()?;
         let mut dir = vec![0; size as usize];
         reader.read_exact(&mut dir).ok()?;
-        let mut seen = std::collections::HashSet::new();
+        let mut first: std::collections::HashMap<&[u8], RawEntry<'_>> =
+            std::collections::HashMap::new();
+        let mut identical: Vec<String> = Vec::new();
         let mut i = 0;
         while i + 46 <= dir.len() && &dir[i..i + 4] == FILE_HEADER {
             let (n, m, k) = (
-                u16_at(&dir, i + 28),
-                u16_at(&dir, i + 30),
-                u16_at(&dir, i + 32),
+                usize::from(u16_at(&dir, i + 28)),
+                usize::from(u16_at(&dir, i + 30)),
+                usize::from(u16_at(&dir, i + 32)),
             );
-            let name = dir.get(i + 46..i + 46 + n)?;
-            if !name.ends_with(b"/") && !seen.insert(name) {
-                return Some(String::from_utf8_lossy(name).into_owned());
-            }
+            let entry = RawEntry {
+                name: dir.get(i + 46..i + 46 + n)?,
+                method: u16_at(&dir, i + 10),
+                crc: u32_at(&dir, i + 16),
+                compressed: u32_at(&dir, i + 20),
+                uncompressed: u32_at(&dir, i + 24),
+                offset: u32_at(&dir, i + 42),
+            };
             i += 46 + n + m + k;
+            if entry.name.ends_with(b"/") {
+                continue;
+            }
+            let Some(earlier) = first.get(entry.name) else {
+                first.insert(entry.name, entry);
+                continue;
+            };
+            let name = String::from_utf8_lossy(entry.name).into_owned();
+            let same_header = (
+                earlier.method,
+                earlier.crc,
+                earlier.compressed,
+                earlier.uncompressed,
+            ) == (
+                entry.method,
+                entry.crc,
+                entry.compressed,
+                entry.uncompressed,
+            );
+            // ZIP64 sizes live elsewhere: not compared, so not trusted.
+            let zip64 = entry.compressed == u32::MAX || entry.uncompressed == u32::MAX;
+            if !same_header
+                || zip64
+                || !same_stored_bytes(reader, earlier.offset, entry.offset, entry.compressed)
+            {
+                return Some(Err(name));
+            }
+            if !identical.contains(&name) {
+                identical.push(name);
+            }
         }
-        None
+        Some(Ok(identical))
     })();
     let _ = reader.seek(io::SeekFrom::Start(0));
-    found
+    found.unwrap_or(Ok(Vec::new()))
+}
+
+/// Whether the entries whose local headers start at `a` and `b` store the
+/// same `len` bytes (false when either cannot be read).
+fn same_stored_bytes<R: Read + io::Seek>(reader: &mut R, a: u32, b: u32, len: u32) -> bool {
+    let data_start = |reader: &mut R, header: u32| -> Option<u64> {
+        let mut local = [0u8; 30];
+        reader.seek(io::SeekFrom::Start(header.into())).ok()?;
+        reader.read_exact(&mut local).ok()?;
+        if &local[..4] != b"PK\x03\x04" {
+            return None;
+        }
+        let n = u64::from(u16::from_le_bytes([local[26], local[27]]));
+        let m = u64::from(u16::from_le_bytes([local[28], local[29]]));
+        Some(u64::from(header) + 30 + n + m)
+    };
+    let (Some(a), Some(b)) = (data_start(reader, a), data_start(reader, b)) else {
+        return false;
+    };
+    if a == b {
+        return true;
+    }
+    let (mut left, mut right) = (vec![0u8; 64 * 1024], vec![0u8; 64 * 1024]);
+    let mut done: u64 = 0;
+    while done < u64::from(len) {
+        let chunk = (u64::from(len) - done).min(left.len() as u64) as usize;
+        let mut read = |at: u64, buf: &mut [u8]| {
+            reader.seek(io::SeekFrom::Start(at + done)).is_ok() && reader.read_exact(buf).is_ok()
+        };
+        if !read(a, &mut left[..chunk])
+            || !read(b, &mut right[..chunk])
+            || left[..chunk] != right[..chunk]
+        {
+            return false;
+        }
+        done += chunk as u64;
+    }
+    true
 }
 
 /// Pass 1 of unpacking (and all of inspecting): every name checked, links
@@ -258,7 +372,10 @@ fn plan_entries<R: Read + io::Seek>(
 /// Reads the entry list and `modelDescription.xml` of `archive` without
 /// writing anything or loading any code (for `fmu info` and `fmu validate`).
 pub(crate) fn inspect(archive: &Path, options: &OpenOptions) -> Result<Listing, Fmi2Error> {
-    let mut zip = open_zip(archive)?;
+    let OpenedZip {
+        mut zip,
+        identical_duplicates,
+    } = open_zip(archive)?;
     let plan = plan_entries(&mut zip, options)?;
     let mut model_description = None;
     for (i, (name, relative, is_dir)) in plan.iter().enumerate() {
@@ -289,25 +406,61 @@ pub(crate) fn inspect(archive: &Path, options: &OpenOptions) -> Result<Listing, 
     Ok(Listing {
         entries: plan.into_iter().map(|(name, _, _)| name).collect(),
         model_description,
+        identical_duplicates,
     })
 }
 
 /// Unpacks `archive` into `dest` (which must exist and be empty).
-pub(crate) fn unpack(archive: &Path, dest: &Path, options: &OpenOptions) -> Result<(), Fmi2Error> {
-    let mut zip = open_zip(archive)?;
-    unpack_zip(&mut zip, dest, options)
+pub(crate) fn unpack(
+    archive: &Path,
+    dest: &Path,
+    options: &OpenOptions,
+) -> Result<Vec<UnpackedFile>, Fmi2Error> {
+    unpack_zip(&mut open_zip(archive)?.zip, dest, options)
 }
 
-/// Unpacks an opened archive into `dest` (which must exist and be empty).
+/// A file written by [`unpack_zip`]: what the unpack cache's manifest
+/// records of it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct UnpackedFile {
+    /// Relative to the unpack directory, plain components only.
+    pub path: PathBuf,
+    /// Bytes written.
+    pub size: u64,
+    /// SHA-256 of those bytes.
+    pub sha256: [u8; 32],
+}
+
+/// A writer that hashes what goes through it.
+struct Hashing<W> {
+    inner: W,
+    hasher: Sha256,
+}
+
+impl<W: Write> Write for Hashing<W> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Unpacks an opened archive into `dest` (which must exist and be empty);
+/// returns every file written, with its size and SHA-256.
 pub(crate) fn unpack_zip<R: Read + io::Seek>(
     zip: &mut zip::ZipArchive<R>,
     dest: &Path,
     options: &OpenOptions,
-) -> Result<(), Fmi2Error> {
+) -> Result<Vec<UnpackedFile>, Fmi2Error> {
     let plan = plan_entries(zip, options)?;
 
     // Pass 2: extract, counting the bytes really produced.
     let mut written: u64 = 0;
+    let mut files = Vec::with_capacity(plan.len());
     for (i, (name, relative, is_dir)) in plan.into_iter().enumerate() {
         let target = dest.join(&relative);
         let io_err = |source| Fmi2Error::Io {
@@ -340,10 +493,13 @@ pub(crate) fn unpack_zip<R: Read + io::Seek>(
                     io_err(e)
                 }
             })?;
-        let mut out = io::BufWriter::new(out);
+        let mut out = Hashing {
+            inner: io::BufWriter::new(out),
+            hasher: Sha256::new(),
+        };
         let budget = options.max_unpacked_bytes - written;
-        match copy_limited(&mut entry, &mut out, budget) {
-            Ok(Some(n)) => written += n,
+        let size = match copy_limited(&mut entry, &mut out, budget) {
+            Ok(Some(n)) => n,
             Ok(None) => {
                 return Err(Fmi2Error::TooLarge {
                     entry: name,
@@ -357,10 +513,16 @@ pub(crate) fn unpack_zip<R: Read + io::Seek>(
                     reason: e.to_string(),
                 })
             }
-        }
+        };
+        written += size;
         out.flush().map_err(io_err)?;
+        files.push(UnpackedFile {
+            path: relative,
+            size,
+            sha256: out.hasher.finalize().into(),
+        });
     }
-    Ok(())
+    Ok(files)
 }
 
 #[cfg(test)]

@@ -144,6 +144,23 @@ fn format_platforms(platforms: &[String]) -> String {
     }
 }
 
+/// `1 GiB (1073741824 bytes)`: a limit as a reader sees it, and exactly.
+pub(crate) fn byte_size(bytes: u64) -> String {
+    let units = [(1u64 << 30, "GiB"), (1 << 20, "MiB"), (1 << 10, "KiB")];
+    match units.iter().find(|(unit, _)| bytes >= *unit) {
+        Some((unit, name)) => {
+            let value = bytes as f64 / *unit as f64;
+            let shown = if bytes.is_multiple_of(*unit) {
+                format!("{value:.0}")
+            } else {
+                format!("{value:.1}")
+            };
+            format!("{shown} {name} ({bytes} bytes)")
+        }
+        None => format!("{bytes} bytes"),
+    }
+}
+
 /// Everything that can go wrong while opening, loading or driving an FMU.
 ///
 /// `#[non_exhaustive]`: new failure kinds may be added, so matches need a
@@ -209,10 +226,13 @@ pub enum Fmi2Error {
         entry: String,
     },
 
-    /// The archive would unpack to more than the configured limit.
+    /// The archive would unpack to more than the configured limit
+    /// ([`crate::OpenOptions::max_unpacked_bytes`]; the message is for the
+    /// user of a program, who cannot change it).
     #[error(
-        "archive unpacks to more than the limit of {limit} bytes (at entry '{entry}', \
-         {size} bytes so far); raise OpenOptions::max_unpacked_bytes if this FMU is trusted"
+        "archive unpacks to more than the limit of {} (at entry '{entry}', {size} bytes so far); \
+         an FMU that large is refused",
+        crate::error::byte_size(*limit)
     )]
     TooLarge {
         /// The entry at which the limit was crossed.
@@ -224,7 +244,7 @@ pub enum Fmi2Error {
     },
 
     /// The archive has more entries than the configured limit.
-    #[error("archive has {count} entries, more than the limit of {limit}")]
+    #[error("archive has {count} entries, more than the limit of {limit}; an FMU with that many is refused")]
     TooManyEntries {
         /// Entries in the archive.
         count: usize,

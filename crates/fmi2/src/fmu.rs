@@ -13,7 +13,7 @@ use crate::instance::{
     settable_phases, CoSimulationInstance, Instance, InterfaceKind, ModelExchangeInstance,
 };
 use crate::logging::{CallLogger, LogSink, MessageHandler};
-use crate::model_description::{ModelDescription, ScalarVariable, VariableType};
+use crate::model_description::{ModelDescription, Problem, ScalarVariable, VariableType};
 use crate::unpack_cache::{self, UnpackedDir};
 
 /// The platform folder this build loads binaries from.
@@ -101,6 +101,8 @@ impl VrTables {
 #[derive(Debug)]
 pub(crate) struct FmuShared {
     pub md: ModelDescription,
+    /// See [`Fmu::model_description_warnings`].
+    pub md_warnings: Vec<Problem>,
     pub names: HashMap<String, usize>,
     pub tables: VrTables,
     pub platforms: Vec<String>,
@@ -258,7 +260,7 @@ impl Fmu {
             path: md_path.clone(),
             source,
         })?;
-        let md = ModelDescription::parse(&xml)?;
+        let (md, md_warnings) = ModelDescription::parse_with_warnings(&xml)?;
         if md.co_simulation.is_none() && md.model_exchange.is_none() {
             return Err(Fmi2Error::NoInterface);
         }
@@ -281,6 +283,7 @@ impl Fmu {
         Ok(Fmu {
             shared: Arc::new(FmuShared {
                 md,
+                md_warnings,
                 names,
                 tables,
                 platforms,
@@ -296,6 +299,12 @@ impl Fmu {
     /// The parsed `modelDescription.xml`.
     pub fn model_description(&self) -> &ModelDescription {
         &self.shared.md
+    }
+
+    /// The model description's problems that do not stop the FMU from
+    /// being used ([`ModelDescription::parse_with_warnings`]).
+    pub fn model_description_warnings(&self) -> &[Problem] {
+        &self.shared.md_warnings
     }
 
     /// Where the archive was unpacked (removed when the `Fmu` and all its

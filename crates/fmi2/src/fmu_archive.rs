@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use crate::archive::{self, OpenOptions};
 use crate::error::Fmi2Error;
-use crate::model_description::ModelDescription;
+use crate::model_description::{ModelDescription, Problem};
 
 /// An FMU's model description and archive listing; no code loaded.
 #[derive(Debug, Clone)]
@@ -19,6 +19,7 @@ pub struct FmuArchive {
     entries: Vec<String>,
     xml: Vec<u8>,
     model_description: ModelDescription,
+    warnings: Vec<Problem>,
 }
 
 impl FmuArchive {
@@ -34,14 +35,24 @@ impl FmuArchive {
         options: &OpenOptions,
     ) -> Result<FmuArchive, Fmi2Error> {
         let path = path.as_ref();
-        let (entries, xml) = read_listing(path, options)?;
-        let model_description = ModelDescription::parse(&xml)?;
+        let listing = read_listing(path, options)?;
+        let (model_description, md_warnings) = ModelDescription::parse_with_warnings(&listing.xml)?;
+        let mut warnings = duplicate_problems(&listing.identical_duplicates);
+        warnings.extend(md_warnings);
         Ok(FmuArchive {
             path: path.to_path_buf(),
-            entries,
-            xml,
+            entries: listing.entries,
+            xml: listing.xml,
             model_description,
+            warnings,
         })
+    }
+
+    /// What is wrong with the FMU but does not stop it from being used:
+    /// identical duplicate entries in the archive, then the model
+    /// description's warnings ([`ModelDescription::parse_with_warnings`]).
+    pub fn warnings(&self) -> &[Problem] {
+        &self.warnings
     }
 
     /// The archive's path.
@@ -70,16 +81,41 @@ impl FmuArchive {
     }
 }
 
+/// An archive's entry list, the bytes of its model description and the
+/// names it stores more than once (identical copies).
+pub(crate) struct ArchiveListing {
+    pub entries: Vec<String>,
+    pub xml: Vec<u8>,
+    pub identical_duplicates: Vec<String>,
+}
+
 /// The entry list and the model description's bytes.
 pub(crate) fn read_listing(
     path: &Path,
     options: &OpenOptions,
-) -> Result<(Vec<String>, Vec<u8>), Fmi2Error> {
+) -> Result<ArchiveListing, Fmi2Error> {
     let listing = archive::inspect(path, options)?;
     let xml = listing
         .model_description
         .ok_or(Fmi2Error::MissingModelDescription)?;
-    Ok((listing.entries, xml))
+    Ok(ArchiveListing {
+        entries: listing.entries,
+        xml,
+        identical_duplicates: listing.identical_duplicates,
+    })
+}
+
+/// One problem per entry name the archive stores more than once with the
+/// same bytes.
+pub(crate) fn duplicate_problems(names: &[String]) -> Vec<Problem> {
+    names
+        .iter()
+        .map(|name| {
+            Problem::unplaced(format!(
+                "archive entry \"{name}\" is stored more than once (identical copies; one is used)"
+            ))
+        })
+        .collect()
 }
 
 /// Platform folders named by entries `binaries/<platform>/...`.

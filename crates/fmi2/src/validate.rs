@@ -10,21 +10,23 @@ use crate::archive::OpenOptions;
 use crate::error::Fmi2Error;
 use crate::ffi::Interface;
 use crate::fmu::{Fmu, InstanceOptions};
-use crate::fmu_archive::read_listing;
+use crate::fmu_archive::{duplicate_problems, read_listing};
 use crate::instance::{CoSimulationInstance, ModelExchangeInstance, StepOutcome};
 use crate::model_description::{ModelDescription, Problem};
 use crate::simulation::{SimulationOptions, SimulationPlan};
 
 /// Every problem of the FMU at `path` found without loading its code: the
-/// archive's entry names (backslashes; hostile names, oversized archives
-/// and a missing `modelDescription.xml` are errors, as for opening), the
-/// model description's checks, and the source files it lists.
+/// archive's entry names (backslashes, identical duplicates; hostile
+/// names, conflicting duplicates, oversized archives and a missing
+/// `modelDescription.xml` are errors, as for opening), the model
+/// description's checks, and the source files it lists.
 ///
 /// An empty list means the FMU passed. Problems about the description carry
 /// the XML line of their element.
 pub fn validate_fmu(path: impl AsRef<Path>) -> Result<Vec<Problem>, Fmi2Error> {
-    let (entries, xml) = read_listing(path.as_ref(), &OpenOptions::default())?;
-    let mut problems = Vec::new();
+    let listing = read_listing(path.as_ref(), &OpenOptions::default())?;
+    let (entries, xml) = (listing.entries, listing.xml);
+    let mut problems = duplicate_problems(&listing.identical_duplicates);
     for e in &entries {
         if e.contains('\\') {
             problems.push(Problem::unplaced(format!(

@@ -24,9 +24,20 @@ impl ModelDescription {
     /// Fails on malformed XML, on anything the typed description cannot
     /// hold, and on the fatal problems of [`ModelDescription::validate`]
     /// (duplicate names, dangling indices, undefined declared types,
-    /// illegal variable definitions); the other problems are logged as
-    /// warnings (target `fmi2::model_description`).
+    /// illegal variable definitions); the other problems are only logged,
+    /// at debug level (target `fmi2::model_description`):
+    /// [`ModelDescription::parse_with_warnings`] returns them.
     pub fn parse(xml: &[u8]) -> Result<ModelDescription, Fmi2Error> {
+        Ok(Self::parse_with_warnings(xml)?.0)
+    }
+
+    /// [`ModelDescription::parse`], also returning the problems the
+    /// importer can live with that are not mere schema deviations (those,
+    /// unknown attributes or elements out of order, are logged at debug
+    /// level only). A front end shows them as it sees fit: a third-party
+    /// FMU can have dozens, repeated by every open, so they are not logged
+    /// as warnings here; [`ModelDescription::validate`] lists them all.
+    pub fn parse_with_warnings(xml: &[u8]) -> Result<(ModelDescription, Vec<Problem>), Fmi2Error> {
         let parsed = parser::parse(xml)?;
         let problems = checks::check(xml, &parsed);
         if let Some(p) = problems.iter().find(|p| p.fatal) {
@@ -36,17 +47,14 @@ impl ModelDescription {
                 message: p.message.clone(),
             });
         }
+        // The first problems are the schema-level deviations, harmless
+        // for loading.
         let schema_count = parsed.schema.len();
-        for (k, p) in problems.iter().enumerate() {
-            // The first `schema_count` problems are schema-level deviations
-            // (unknown attributes, order), harmless for loading.
-            if k < schema_count {
-                log::debug!(target: "fmi2::model_description", "modelDescription.xml {p}");
-            } else {
-                log::warn!(target: "fmi2::model_description", "modelDescription.xml {p}");
-            }
+        for p in &problems {
+            log::debug!(target: "fmi2::model_description", "modelDescription.xml {p}");
         }
-        Ok(parsed.md)
+        let warnings = problems.into_iter().skip(schema_count).collect();
+        Ok((parsed.md, warnings))
     }
 
     /// Parses from a string.
