@@ -1,9 +1,6 @@
 //! The user cache (`$TCLRL_CACHE_DIR`, else `$XDG_CACHE_HOME/tclrl`, else
-//! `~/.cache/tclrl`): unpacked FMUs (`unpacked/`, one directory per
-//! archive's SHA-256, see `fmi2::unpack_cache`), FMUs exported from
-//! Modelica sources (`fmus/`: environment files' models, and the feeder of
-//! an installed `tclrl` run outside the project), the feeder source built
-//! into the binary (`sources/`, see `env_model::embedded_feeder_fmu`); and `tclrl cache dir|clean`.
+//! `~/.cache/tclrl`; its layout is documented in env-model's `cache`
+//! module: `unpacked/`, `fmus/`, `sources/`), and `tclrl cache dir|clean`.
 
 use std::path::{Path, PathBuf};
 
@@ -14,8 +11,9 @@ use clap::Subcommand;
 pub enum CacheCommand {
     /// Print the cache directory.
     Dir,
-    /// Remove everything cached that no running tclrl is using: unpacked
-    /// FMUs, exported FMUs.
+    /// Remove what tclrl cached that no running tclrl is using: unpacked
+    /// FMUs, exported FMUs, the built-in feeder's source. Files tclrl did
+    /// not write are left alone (and listed).
     Clean,
 }
 
@@ -27,7 +25,7 @@ pub fn cache_dir() -> PathBuf {
 
 /// Where FMUs are unpacked.
 pub fn unpack_dir() -> PathBuf {
-    cache_dir().join("unpacked")
+    env_model::unpack_dir()
 }
 
 /// How every FMU is opened: through the unpack cache.
@@ -44,22 +42,15 @@ pub fn open_fmu(path: &Path) -> Result<fmi2::Fmu> {
         .with_context(|| format!("opening {}", path.display()))
 }
 
-fn remove_files_in(dir: &Path, removed: &mut usize, bytes: &mut u64) -> Result<()> {
-    let entries = match std::fs::read_dir(dir) {
-        Ok(e) => e,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(e).with_context(|| format!("reading {}", dir.display())),
-    };
-    for e in entries.flatten() {
-        let path = e.path();
-        if path.is_file() {
-            *bytes += e.metadata().map(|m| m.len()).unwrap_or(0);
-            std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
-            *removed += 1;
-        }
-    }
-    Ok(())
+/// Unpacks (or verifies, and repairs) the FMU's cache entry in this
+/// process before isolated workers use it: a damaged entry is then
+/// reported here, where the log goes to stderr (a worker's goes nowhere).
+pub fn prepare_for_workers(path: &Path) -> Result<(), fmi2::Fmi2Error> {
+    fmi2::unpack_cache::prepare(path, &unpack_dir(), &open_options()).map(drop)
 }
+
+/// At most this many paths are named per line of what was left.
+const NAMED: usize = 3;
 
 pub fn run(cmd: CacheCommand) -> Result<()> {
     match cmd {
@@ -68,22 +59,38 @@ pub fn run(cmd: CacheCommand) -> Result<()> {
             Ok(())
         }
         CacheCommand::Clean => {
-            let report = fmi2::unpack_cache::clean(&unpack_dir())
+            let root = cache_dir();
+            let unpacked = fmi2::unpack_cache::clean(&unpack_dir())
                 .with_context(|| format!("cleaning {}", unpack_dir().display()))?;
-            let (mut exported, mut bytes) = (0, report.bytes);
-            // An exported FMU in use stays valid: a loaded library and an
-            // open archive outlive their file's removal.
-            for sub in ["fmus", "feeder"] {
-                remove_files_in(&cache_dir().join(sub), &mut exported, &mut bytes)?;
-            }
+            let exports = env_model::clean_exports(&root)?;
             println!(
-                "removed {} unpacked FMU(s) and {exported} exported file(s) ({:.1} MiB) from {}",
-                report.removed.len(),
-                bytes as f64 / (1 << 20) as f64,
-                cache_dir().display()
+                "removed {} unpacked FMU(s) and {} exported file(s) ({:.1} MiB) from {}",
+                unpacked.removed.len(),
+                exports.removed.len(),
+                (unpacked.bytes + exports.bytes) as f64 / (1 << 20) as f64,
+                root.display()
             );
-            for p in &report.in_use {
+            for p in &unpacked.in_use {
                 println!("kept {} (in use by a running tclrl)", p.display());
+            }
+            let foreign: Vec<&PathBuf> = unpacked.foreign.iter().chain(&exports.foreign).collect();
+            if !foreign.is_empty() {
+                let named: Vec<String> = foreign
+                    .iter()
+                    .take(NAMED)
+                    .map(|p| p.display().to_string())
+                    .collect();
+                let more = foreign.len().saturating_sub(NAMED);
+                println!(
+                    "left {} file(s) tclrl did not write: {}{}",
+                    foreign.len(),
+                    named.join(", "),
+                    if more > 0 {
+                        format!(" and {more} more")
+                    } else {
+                        String::new()
+                    }
+                );
             }
             Ok(())
         }

@@ -65,23 +65,28 @@ pub fn exporter_id() -> Vec<u8> {
 /// The FMU at `path` through `interface`: in worker processes when
 /// `isolation` says so (its model description read from the archive,
 /// nothing of its code loaded here), else opened here through the unpack
-/// cache.
+/// cache. Its warnings are summarised in one line unless `quiet`.
 pub fn fmu_model(
     path: &Path,
     interface: Option<agent::FmuInterface>,
     isolation: &IsolationArgs,
+    quiet: bool,
 ) -> Result<Model, env_model::ModelError> {
     let open_err = |source| env_model::ModelError::Open {
         path: path.to_path_buf(),
         source: Box::new(source),
     };
     let archive = fmi2::FmuArchive::read(path).map_err(open_err)?;
+    crate::fmu_warnings::summarise(path, archive.warnings(), quiet);
     let md = archive.model_description().clone();
     match isolation
         .decide(&md)
         .map_err(|e| env_model::ModelError::Isolation(e.into()))?
     {
-        Some(options) => Model::isolated_fmu(path, md, interface, options),
+        Some(options) => {
+            crate::cache::prepare_for_workers(path).map_err(open_err)?;
+            Model::isolated_fmu(path, md, interface, options)
+        }
         None => {
             let fmu =
                 fmi2::Fmu::open_with(path, &crate::cache::open_options()).map_err(open_err)?;
@@ -110,7 +115,7 @@ pub fn resolve_model(
     quiet: bool,
     isolation: &IsolationArgs,
 ) -> Result<Model> {
-    let open_fmu = |p: &Path, interface| fmu_model(p, interface, isolation);
+    let open_fmu = |p: &Path, interface| fmu_model(p, interface, isolation, quiet);
     let feeder_fmu = || {
         crate::feeder::ensure_feeder_fmu(quiet)
             .map_err(|e| env_model::ModelError::FeederFmu(e.into()))

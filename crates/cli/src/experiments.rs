@@ -242,7 +242,7 @@ pub fn feeder_model(
                 Some(p) => p.to_path_buf(),
                 None => crate::feeder::ensure_feeder_fmu(quiet)?,
             };
-            let model = crate::env_cmd::fmu_model(&path, None, isolation)?;
+            let model = crate::env_cmd::fmu_model(&path, None, isolation, quiet)?;
             let identity = crate::env_cmd::model_identity(&model)?;
             Ok((model.into_factory(), identity))
         }

@@ -5,6 +5,7 @@ mod env_cmd;
 mod experiments;
 mod feeder;
 mod fmu_cmd;
+mod fmu_warnings;
 mod isolation;
 mod simulate;
 

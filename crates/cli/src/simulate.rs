@@ -111,7 +111,9 @@ pub fn open_fmu(kind: BackendKind, path: Option<&Path>, quiet: bool) -> Result<O
         Some(p) => p.to_path_buf(),
         None => crate::feeder::ensure_feeder_fmu(quiet)?,
     };
-    Ok(Some(crate::cache::open_fmu(&path)?))
+    let fmu = crate::cache::open_fmu(&path)?;
+    crate::fmu_warnings::summarise(&path, fmu.model_description_warnings(), quiet);
+    Ok(Some(fmu))
 }
 
 /// Zero-order-hold schedule of k_in: the second column of a CSV file whose

@@ -16,8 +16,8 @@ use simulator::{Capabilities, SimError, Simulator, VariableTable};
 use tcl_model::NativeFeeder;
 
 pub use cache::{
-    cache_dir, cached_export, cached_export_with, embedded_feeder_fmu, embedded_feeder_fmu_sized,
-    FEEDER_CLASS, FEEDER_MODELICA,
+    cache_dir, cached_export, cached_export_with, clean_exports, embedded_feeder_fmu,
+    embedded_feeder_fmu_sized, unpack_dir, ExportsCleaned, FEEDER_CLASS, FEEDER_MODELICA,
 };
 
 /// The built-in models an environment file can name with `simulator = ...`.

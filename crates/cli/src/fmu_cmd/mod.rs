@@ -53,6 +53,9 @@ pub fn run(cmd: FmuCommand) -> Result<()> {
             let archive = fmi2::FmuArchive::read(&fmu)
                 .with_context(|| format!("reading {}", fmu.display()))?;
             print!("{}", info::info(&archive));
+            for p in archive.warnings() {
+                eprintln!("warning: {}", crate::fmu_warnings::located(&fmu, p));
+            }
             Ok(())
         }
         FmuCommand::Simulate(args) => simulate::run(&args),

@@ -145,6 +145,7 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     // Everything that can be checked without the FMU's code, first.
     let archive = fmi2::FmuArchive::read(&args.fmu)
         .with_context(|| format!("reading {}", args.fmu.display()))?;
+    crate::fmu_warnings::summarise(&args.fmu, archive.warnings(), false);
     let mut options = options(args)?;
     let plan = SimulationPlan::new(archive.model_description(), &options)?;
     check_size(&plan, args.force)?;
@@ -190,6 +191,8 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
             r
         }
         Some(iso) => {
+            crate::cache::prepare_for_workers(&args.fmu)
+                .with_context(|| format!("opening {}", args.fmu.display()))?;
             // The call log's writer, driven by the worker's trace lines.
             let mut trace = options.call_logger.take();
             let mut forward = |line: &str| {

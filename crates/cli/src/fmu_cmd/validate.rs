@@ -9,13 +9,7 @@ pub fn run(fmu: &Path, smoke: bool, steps: u64) -> Result<()> {
     let problems =
         fmi2::validate_fmu(fmu).with_context(|| format!("validating {}", fmu.display()))?;
     for p in &problems {
-        match (p.line, p.column) {
-            (Some(line), Some(column)) => {
-                println!("modelDescription.xml:{line}:{column}: {}", p.message)
-            }
-            (Some(line), None) => println!("modelDescription.xml:{line}: {}", p.message),
-            _ => println!("{}: {}", fmu.display(), p.message),
-        }
+        println!("{}", crate::fmu_warnings::located(fmu, p));
     }
     if problems.is_empty() {
         println!(
