@@ -253,12 +253,8 @@ fn an_isolated_fmu_that_exits_is_an_error_naming_the_call_and_leaves_nothing() {
     assert_eq!(run.status.code(), Some(1), "{err}");
     assert!(err.contains("exited with status 42"), "{err}");
     assert!(err.contains("dies.fmu"), "{err}");
-    // In `fmu simulate` the worker's black box holds the last call that
-    // returned (the crash is in the one after it) and the time stepped to.
-    assert!(
-        err.contains("the FMI call after fmi2") && err.contains("at t = 1;"),
-        "{err}"
-    );
+    // The worker's black box names the call entered, and its time.
+    assert!(err.contains("during fmi2DoStep at t = 1;"), "{err}");
     assert!(!out.exists());
     assert!(
         leftovers(dir.path()).is_empty(),

@@ -38,6 +38,11 @@ pub fn is_ours(md: &fmi2::ModelDescription) -> bool {
 }
 
 impl IsolationArgs {
+    /// Whether any of the flags was given.
+    pub fn given(&self) -> bool {
+        self.isolate || self.in_process || self.step_timeout.is_some()
+    }
+
     /// Isolation for the FMU described by `md`, or `None` to run it in
     /// process: asked for (`--isolate`, `--step-timeout`), refused
     /// (`--in-process`), else by default for FMUs that are not ours.

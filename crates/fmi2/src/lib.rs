@@ -142,5 +142,5 @@ pub use simulation::{
     SimulationError, SimulationOptions, SimulationPlan, SimulationResult, SimulationSummary,
 };
 pub use stepper::Stepper;
-pub use validate::{smoke_test, validate_fmu, SmokeCall, SmokeTest};
+pub use validate::{smoke_test, smoke_test_fmu, validate_fmu, SmokeCall, SmokeTest};
 pub use value::{Value, ValueError};

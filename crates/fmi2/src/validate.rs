@@ -79,22 +79,34 @@ pub struct SmokeTest {
 /// FMU's code runs: this is not for FMUs you do not trust.
 pub fn smoke_test(path: impl AsRef<Path>, steps: u64) -> Result<SmokeTest, Fmi2Error> {
     let fmu = Fmu::open(path)?;
+    Ok(smoke_test_fmu(&fmu, steps, InstanceOptions::default()))
+}
+
+/// [`smoke_test`] of an opened FMU, instantiated with `options`: their
+/// call logger, if any, also gets each call as it is made (a caller that
+/// may not survive the FMU sees how far it got), their message handler the
+/// FMU's messages.
+pub fn smoke_test_fmu(fmu: &Fmu, steps: u64, options: InstanceOptions) -> SmokeTest {
     let calls = Arc::new(Mutex::new(Vec::new()));
     let log = calls.clone();
+    let mut also = options.call_logger;
     let options = InstanceOptions {
         call_logger: Some(Box::new(move |line| {
+            if let Some(also) = also.as_mut() {
+                also(line);
+            }
             log.lock()
                 .unwrap_or_else(|p| p.into_inner())
                 .push(line.to_string())
         })),
-        ..InstanceOptions::default()
+        ..options
     };
     // The Co-Simulation interface when there is one; else the Model
     // Exchange calls, without integration (no solver here).
     let failure = if fmu.interfaces().first() == Some(&Interface::ModelExchange) {
         match fmu.instantiate_model_exchange("smoke_test", options) {
             Ok(mut inst) => {
-                let result = life_cycle_me(&fmu, &mut inst);
+                let result = life_cycle_me(fmu, &mut inst);
                 drop(inst);
                 result.err()
             }
@@ -103,7 +115,7 @@ pub fn smoke_test(path: impl AsRef<Path>, steps: u64) -> Result<SmokeTest, Fmi2E
     } else {
         match fmu.instantiate_with("smoke_test", options) {
             Ok(mut inst) => {
-                let result = life_cycle(&fmu, &mut inst, steps.max(1));
+                let result = life_cycle(fmu, &mut inst, steps.max(1));
                 drop(inst); // fmi2FreeInstance, traced
                 result.err()
             }
@@ -111,7 +123,7 @@ pub fn smoke_test(path: impl AsRef<Path>, steps: u64) -> Result<SmokeTest, Fmi2E
         }
     };
     let calls = std::mem::take(&mut *calls.lock().unwrap_or_else(|p| p.into_inner()));
-    Ok(SmokeTest { calls, failure })
+    SmokeTest { calls, failure }
 }
 
 fn life_cycle(fmu: &Fmu, inst: &mut CoSimulationInstance, steps: u64) -> Result<(), String> {

@@ -16,6 +16,16 @@ pub enum Death {
     Hung,
 }
 
+/// The FMU's messages left out of a report to keep it bounded (see
+/// [`crate::KEPT_LINES`], [`crate::KEPT_BYTES`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Omitted {
+    /// Earlier messages no longer kept.
+    pub messages: u64,
+    /// Their size in bytes.
+    pub bytes: u64,
+}
+
 impl std::fmt::Display for Death {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -39,7 +49,10 @@ pub enum WorkerError {
     #[error("cannot start the FMU worker {program}: {reason}")]
     Spawn { program: PathBuf, reason: String },
     /// The worker crashed, exited or hung while running the FMU.
-    #[error("the FMU {fmu} {death} during {call} at t = {time}{}", log_lines(log))]
+    #[error(
+        "the FMU {fmu} {death} during {call} at t = {time}{}",
+        log_lines(log, omitted)
+    )]
     Died {
         /// The FMU (model name and file).
         fmu: String,
@@ -48,8 +61,11 @@ pub enum WorkerError {
         call: String,
         /// The communication time of that call.
         time: f64,
-        /// The last lines the FMU logged or printed.
+        /// The last lines the FMU logged or printed (each cut to
+        /// [`crate::KEPT_LINE`] bytes).
         log: Vec<String>,
+        /// What was logged or printed before them and not kept.
+        omitted: Omitted,
     },
     /// The worker is gone (after an earlier failure).
     #[error("the FMU {fmu} is no longer available: its worker failed earlier")]
@@ -62,11 +78,19 @@ pub enum WorkerError {
     Simulation(String),
 }
 
-fn log_lines(log: &[String]) -> String {
+fn log_lines(log: &[String], omitted: &Omitted) -> String {
     if log.is_empty() {
         "; it logged nothing before".to_string()
-    } else {
+    } else if omitted.messages == 0 {
         format!("; its last messages:\n    {}", log.join("\n    "))
+    } else {
+        format!(
+            "; its last messages ({} earlier message{} ({} bytes) cut):\n    {}",
+            omitted.messages,
+            if omitted.messages == 1 { "" } else { "s" },
+            omitted.bytes,
+            log.join("\n    ")
+        )
     }
 }
 

@@ -5,43 +5,53 @@
 //!   directory (`$TMPDIR/tclrl-worker-<pid>-*`, mode 0700), the worker
 //!   connects, and the parent removes the directory at once: while the
 //!   worker runs, nothing of it is on disk. A directory left by a parent
-//!   killed in that instant is swept by the next spawn.
+//!   killed in that instant is swept by the next spawn. Frames are read in
+//!   bounded chunks; a length beyond [`protocol::MAX_FRAME`] is a protocol
+//!   error before anything of it is stored.
 //! * **Black box**: the worker's standard input is an anonymous temporary
 //!   file (unlinked from the start). Before every FMI call the worker writes
 //!   the call's name and time at its offset 0 (`pwrite`, no reader is woken),
 //!   so after a crash the parent reads which call was running.
 //! * **Output**: the worker's stdout and stderr (whatever the FMU prints)
 //!   are read by two threads, passed on to the parent's stderr and kept,
-//!   with the FMU's log messages, in a ring of the last [`KEPT_LINES`]
-//!   lines for the error report. The FMU never writes into the protocol.
-//! * **Death**: a closed socket or an expired step timeout ends the
-//!   worker (killed if still alive) and becomes [`WorkerError::Died`] with
-//!   the exit status or signal, the black box's call and time, and the ring.
+//!   with the FMU's log messages, for the error report, bounded in bytes
+//!   (see [`crate::output`]). The FMU never writes into the protocol.
+//! * **Death**: the worker leads a process group of its own (see
+//!   [`crate::group`]). While waiting for an answer the parent watches the
+//!   worker's pid every [`WATCH_EVERY`], so a worker that died is reported
+//!   at once, with its signal or exit status, even when a child the FMU
+//!   forked keeps the socket open; a closed socket or an expired step
+//!   timeout ends it too. Every end (an error, a drop) kills the whole
+//!   group, and the worker kills its group when its parent is gone (a
+//!   Ctrl-C, a kill): nothing the FMU started outlives tclrl.
 //! * The worker exits when the socket closes, and a watchdog in it exits
 //!   when the parent is gone, even while the FMU loops forever.
 
-use std::collections::VecDeque;
 use std::ffi::OsString;
 use std::fs::File;
-use std::io::{self, BufRead, BufReader, Read};
-use std::os::unix::fs::FileExt;
+use std::io::{self, Read};
+use std::ops::Range;
 use std::os::unix::net::{UnixListener, UnixStream};
-use std::os::unix::process::ExitStatusExt;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crate::black_box::read_black_box;
 use crate::error::{signal_name, Death, WorkerError};
+use crate::group;
+use crate::output::{self, with_marker, Kept, SharedKept, MAX_LINE};
 use crate::protocol::{self, Reply, Request};
 
-/// Lines of FMU output and log messages kept for an error report.
-pub const KEPT_LINES: usize = 20;
-/// Size of the black box record.
-pub(crate) const BLACK_BOX_LEN: usize = 256;
 /// How long a worker may take to start and connect.
 const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+/// How often the parent looks at the worker's pid while waiting for an
+/// answer: the longest a death goes unnoticed when the socket stays open.
+pub const WATCH_EVERY: Duration = Duration::from_millis(50);
+/// Bytes read from the socket at a time.
+const READ_CHUNK: usize = 64 << 10;
 
 /// How to start a worker process.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -104,43 +114,6 @@ impl IsolationOptions {
     }
 }
 
-type Ring = Arc<Mutex<VecDeque<String>>>;
-
-fn push_line(ring: &Ring, line: String) {
-    let mut r = ring.lock().unwrap_or_else(|p| p.into_inner());
-    if r.len() == KEPT_LINES {
-        r.pop_front();
-    }
-    r.push_back(line);
-}
-
-/// Read lines of `pipe` into the ring (and on to stderr) until it closes.
-fn drain(
-    pipe: impl Read + Send + 'static,
-    ring: Ring,
-    forward: bool,
-) -> io::Result<JoinHandle<()>> {
-    std::thread::Builder::new()
-        .name("fmu-worker-output".into())
-        .spawn(move || {
-            let mut r = BufReader::new(pipe);
-            let mut line = Vec::new();
-            loop {
-                line.clear();
-                match r.read_until(b'\n', &mut line) {
-                    Ok(0) | Err(_) => break,
-                    Ok(_) => {
-                        let text = String::from_utf8_lossy(&line).trim_end().to_string();
-                        if forward {
-                            eprintln!("{text}");
-                        }
-                        push_line(&ring, text);
-                    }
-                }
-            }
-        })
-}
-
 /// Whether process `pid` is alive (Linux: `/proc/<pid>` exists).
 fn alive(pid: &str) -> bool {
     Path::new("/proc").join(pid).exists()
@@ -162,43 +135,71 @@ fn sweep_stale_dirs() {
     }
 }
 
-/// The black box's record: the FMI call entered (or, for a trace line,
-/// the last call returned) and its time.
-pub(crate) fn read_black_box(file: &File) -> (String, f64) {
-    let mut buf = [0u8; BLACK_BOX_LEN];
-    if file.read_at(&mut buf, 0).unwrap_or(0) < 11 {
-        return ("its start (before any FMI call)".into(), 0.0);
-    }
-    let time = f64::from_le_bytes(buf[..8].try_into().expect("8 bytes"));
-    let kind = buf[8];
-    let len = usize::from(u16::from_le_bytes([buf[9], buf[10]])).min(BLACK_BOX_LEN - 11);
-    let text = String::from_utf8_lossy(&buf[11..11 + len]).into_owned();
-    match (kind, text.is_empty()) {
-        (_, true) => ("its start (before any FMI call)".into(), time),
-        (1, false) => (format!("the FMI call after {text}"), time),
-        _ => (text, time),
-    }
+/// Frames from the worker, read in chunks of [`READ_CHUNK`]: a frame
+/// that arrives in parts waits in `buf` across the reads (and their
+/// timeouts), and a frame's length is checked before anything of it is
+/// stored, so a garbled length allocates nothing.
+struct Inbox {
+    stream: UnixStream,
+    buf: Vec<u8>,
+    /// Where the unread bytes of `buf` begin.
+    start: usize,
+    chunk: Box<[u8]>,
+    /// The socket's read timeout as last set (a syscall saved per read).
+    timeout: Option<Duration>,
 }
 
-/// Write the black box's record (see [`read_black_box`]): `kind` 0 for a
-/// call being entered, 1 for the trace line of the last call returned.
-pub(crate) fn write_black_box(
-    file: &File,
-    record: &mut [u8; BLACK_BOX_LEN],
-    kind: u8,
-    text: &str,
-    time: f64,
-) {
-    let mut n = text.len().min(BLACK_BOX_LEN - 11);
-    while !text.is_char_boundary(n) {
-        n -= 1;
+impl Inbox {
+    fn new(stream: UnixStream) -> Self {
+        Inbox {
+            stream,
+            buf: Vec::new(),
+            start: 0,
+            chunk: vec![0u8; READ_CHUNK].into_boxed_slice(),
+            timeout: None,
+        }
     }
-    record[..8].copy_from_slice(&time.to_le_bytes());
-    record[8] = kind;
-    record[9..11].copy_from_slice(&(n as u16).to_le_bytes());
-    record[11..11 + n].copy_from_slice(&text.as_bytes()[..n]);
-    // A failed write only costs the crash report its last call.
-    let _ = file.write_at(&record[..11 + n], 0);
+
+    /// The body of the next complete frame in the buffer, if there is one.
+    fn frame(&mut self) -> io::Result<Option<Range<usize>>> {
+        let unread = &self.buf[self.start..];
+        let Some(head) = unread.get(..4) else {
+            return Ok(None);
+        };
+        let len = u32::from_le_bytes(head.try_into().expect("4 bytes")) as usize;
+        if len > protocol::MAX_FRAME {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!(
+                    "frame of {len} bytes is beyond the limit of {}",
+                    protocol::MAX_FRAME
+                ),
+            ));
+        }
+        if unread.len() < 4 + len {
+            return Ok(None);
+        }
+        let body = self.start + 4..self.start + 4 + len;
+        self.start = body.end;
+        Ok(Some(body))
+    }
+
+    /// One read of what the worker sent, waiting at most `wait`; `false`
+    /// at the end of the stream.
+    fn fill(&mut self, wait: Duration) -> io::Result<bool> {
+        if self.start > 0 {
+            self.buf.drain(..self.start);
+            self.start = 0;
+        }
+        let wait = wait.max(Duration::from_millis(1));
+        if self.timeout != Some(wait) {
+            self.stream.set_read_timeout(Some(wait))?;
+            self.timeout = Some(wait);
+        }
+        let n = self.stream.read(&mut self.chunk)?;
+        self.buf.extend_from_slice(&self.chunk[..n]);
+        Ok(n > 0)
+    }
 }
 
 /// One live worker process and its connection.
@@ -206,14 +207,15 @@ pub(crate) struct Connection {
     /// What it runs, for messages.
     pub fmu: String,
     child: Child,
-    reader: BufReader<UnixStream>,
+    /// The worker has been waited for (its group was killed before).
+    reaped: bool,
+    inbox: Inbox,
     writer: UnixStream,
     black_box: File,
-    ring: Ring,
+    kept: SharedKept,
     threads: Vec<JoinHandle<()>>,
     step_timeout: Option<Duration>,
     wbuf: Vec<u8>,
-    rbuf: Vec<u8>,
     /// Set once the worker failed: every later call fails at once.
     pub dead: bool,
 }
@@ -245,9 +247,15 @@ impl Connection {
             .stdin(Stdio::from(child_box))
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
+            // A group of its own: whatever the FMU forks is killed with it.
+            .process_group(0)
             .spawn()
             .map_err(|e| spawn_err(e.to_string()))?;
-        let ring: Ring = Arc::new(Mutex::new(VecDeque::new()));
+        let end_child = |child: &mut Child| {
+            group::kill(child);
+            let _ = child.wait();
+        };
+        let kept: SharedKept = Arc::new(Mutex::new(Kept::default()));
         let mut threads = Vec::new();
         for pipe in [
             child
@@ -262,11 +270,10 @@ impl Connection {
         .into_iter()
         .flatten()
         {
-            match drain(pipe, ring.clone(), options.forward_output) {
+            match output::drain(pipe, kept.clone(), options.forward_output) {
                 Ok(t) => threads.push(t),
                 Err(e) => {
-                    let _ = child.kill();
-                    let _ = child.wait();
+                    end_child(&mut child);
                     return Err(spawn_err(format!("reading its output: {e}")));
                 }
             }
@@ -274,17 +281,11 @@ impl Connection {
         let stream = match accept(&listener, &mut child) {
             Ok(s) => s,
             Err(reason) => {
-                let _ = child.kill();
-                let _ = child.wait();
+                end_child(&mut child);
                 for t in threads {
                     let _ = t.join();
                 }
-                let lines: Vec<String> = ring
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .iter()
-                    .cloned()
-                    .collect();
+                let (lines, _) = output::report(&kept);
                 let output = if lines.is_empty() {
                     String::new()
                 } else {
@@ -295,20 +296,24 @@ impl Connection {
         };
         drop(listener);
         drop(dir);
-        let writer = stream
-            .try_clone()
-            .map_err(|e| spawn_err(format!("cloning its socket: {e}")))?;
+        let writer = match stream.try_clone() {
+            Ok(w) => w,
+            Err(e) => {
+                end_child(&mut child);
+                return Err(spawn_err(format!("cloning its socket: {e}")));
+            }
+        };
         Ok(Connection {
             fmu,
             child,
-            reader: BufReader::new(stream),
+            reaped: false,
+            inbox: Inbox::new(stream),
             writer,
             black_box,
-            ring,
+            kept,
             threads,
             step_timeout: options.step_timeout,
             wbuf: Vec::new(),
-            rbuf: Vec::new(),
             dead: false,
         })
     }
@@ -331,75 +336,122 @@ impl Connection {
         Ok(())
     }
 
-    /// The next reply other than a log message (those go to the ring and
-    /// to the `log` crate), within the step timeout.
+    /// The next reply other than a log message (those are kept for the
+    /// report and go to the `log` crate), within the step timeout. The
+    /// worker's pid is watched meanwhile: its death ends the wait at once.
     pub fn recv(&mut self) -> Result<Reply, WorkerError> {
+        if self.dead {
+            return Err(WorkerError::Gone {
+                fmu: self.fmu.clone(),
+            });
+        }
         let deadline = self.step_timeout.map(|t| (Instant::now() + t, t));
         loop {
-            if let Some((at, _)) = deadline {
-                let left = at.saturating_duration_since(Instant::now());
-                let left = left.max(Duration::from_millis(1));
-                let _ = self.reader.get_ref().set_read_timeout(Some(left));
-            }
-            match protocol::recv::<Reply>(&mut self.reader, &mut self.rbuf) {
-                Ok(Some(Reply::Log {
-                    level,
-                    instance,
-                    category,
-                    message,
-                })) => {
-                    let lvl = match level {
-                        1 => log::Level::Error,
-                        2 => log::Level::Warn,
-                        _ => log::Level::Info,
-                    };
-                    // As fmi2 logs an FMU's message in process.
-                    log::log!(target: "fmi2::fmu", lvl, "[{instance}] {category}: {message}");
-                    push_line(&self.ring, format!("[{category}] {message}"));
+            match self.inbox.frame() {
+                Ok(Some(body)) => {
+                    match postcard::from_bytes::<Reply>(&self.inbox.buf[body]) {
+                        Ok(Reply::Log {
+                            level,
+                            instance,
+                            category,
+                            message,
+                            cut,
+                        }) => self.log(level, &instance, &category, &message, cut),
+                        Ok(reply) => return Ok(reply),
+                        Err(e) => return Err(self.broke_protocol(e.to_string())),
+                    }
+                    continue;
                 }
-                Ok(Some(reply)) => return Ok(reply),
-                Ok(None) => return Err(self.died(None)),
+                Ok(None) => {}
+                Err(e) => return Err(self.broke_protocol(e.to_string())),
+            }
+            let wait = match deadline {
+                None => WATCH_EVERY,
+                Some((at, after)) => {
+                    let left = at.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        return Err(self.died(Some(after)));
+                    }
+                    left.min(WATCH_EVERY)
+                }
+            };
+            match self.inbox.fill(wait) {
+                Ok(true) => {}
+                Ok(false) => return Err(self.died(None)),
                 Err(e)
                     if matches!(
                         e.kind(),
-                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                        io::ErrorKind::WouldBlock
+                            | io::ErrorKind::TimedOut
+                            | io::ErrorKind::Interrupted
                     ) =>
                 {
-                    return Err(self.died(deadline.map(|d| d.1)))
-                }
-                Err(e) if e.kind() == io::ErrorKind::InvalidData => {
-                    self.dead = true;
-                    let _ = self.child.kill();
-                    return Err(WorkerError::Protocol {
-                        fmu: self.fmu.clone(),
-                        reason: e.to_string(),
-                    });
+                    if group::exited(&self.child) {
+                        return Err(self.died(None));
+                    }
                 }
                 Err(_) => return Err(self.died(None)),
             }
         }
     }
 
-    /// The worker is gone or must go: end it and say how it died.
+    /// A message the FMU logged (`cut` bytes of it cut by the worker): to
+    /// the `log` crate as fmi2 logs it in process, and kept for the report.
+    fn log(&mut self, level: u8, instance: &str, category: &str, message: &str, cut: u64) {
+        let lvl = match level {
+            1 => log::Level::Error,
+            2 => log::Level::Warn,
+            _ => log::Level::Info,
+        };
+        let category = with_marker(category, 256, 0);
+        log::log!(
+            target: "fmi2::fmu",
+            lvl,
+            "[{}] {category}: {}",
+            with_marker(instance, 256, 0),
+            with_marker(message, MAX_LINE, cut)
+        );
+        output::keep(&self.kept, &format!("[{category}] {message}"), cut);
+    }
+
+    /// The worker said something that is not the protocol: end it.
+    fn broke_protocol(&mut self, reason: String) -> WorkerError {
+        self.dead = true;
+        self.end_group();
+        WorkerError::Protocol {
+            fmu: self.fmu.clone(),
+            reason,
+        }
+    }
+
+    /// Kill the worker's group and reap the worker (once).
+    fn end_group(&mut self) -> Option<std::process::ExitStatus> {
+        if !self.reaped {
+            group::kill(&self.child);
+            self.reaped = true;
+        }
+        self.child.wait().ok()
+    }
+
+    /// The worker is gone or must go: end its group and say how it died.
+    /// `timed_out`: the step timeout expired (a worker found dead then
+    /// died, it did not time out).
     pub fn died(&mut self, timed_out: Option<Duration>) -> WorkerError {
         self.dead = true;
-        if timed_out.is_some() {
-            let _ = self.child.kill();
-        }
-        // A worker that closed the socket but lingers gets a moment to end.
-        let started = Instant::now();
-        let status = loop {
-            match self.child.try_wait() {
-                Ok(Some(s)) => break Some(s),
-                Ok(None) if started.elapsed() < Duration::from_secs(2) => {
-                    std::thread::sleep(Duration::from_millis(2))
-                }
-                _ => {
-                    let _ = self.child.kill();
-                    break self.child.wait().ok();
-                }
-            }
+        // A worker that closed the socket but lingers gets a moment to end;
+        // one that timed out gets none.
+        let grace = if timed_out.is_some() {
+            Duration::ZERO
+        } else {
+            Duration::from_secs(2)
         };
+        let started = Instant::now();
+        let mut ended = group::exited(&self.child);
+        while !ended && started.elapsed() < grace {
+            std::thread::sleep(Duration::from_millis(2));
+            ended = group::exited(&self.child);
+        }
+        let status = self.end_group();
         // Let the output threads take in the last lines.
         let started = Instant::now();
         while self.threads.iter().any(|t| !t.is_finished())
@@ -407,9 +459,9 @@ impl Connection {
         {
             std::thread::sleep(Duration::from_millis(2));
         }
-        let death = match (timed_out, status) {
-            (Some(after), _) => Death::TimedOut { after },
-            (None, Some(s)) => match (s.signal(), s.code()) {
+        let death = match (ended, timed_out, status) {
+            (false, Some(after), _) => Death::TimedOut { after },
+            (_, _, Some(s)) => match (s.signal(), s.code()) {
                 (Some(n), _) => Death::Signal {
                     number: n,
                     name: signal_name(n),
@@ -417,22 +469,17 @@ impl Connection {
                 (None, Some(code)) => Death::Exited { code },
                 (None, None) => Death::Hung,
             },
-            (None, None) => Death::Hung,
+            (_, _, None) => Death::Hung,
         };
         let (call, time) = read_black_box(&self.black_box);
-        let log = self
-            .ring
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .iter()
-            .cloned()
-            .collect();
+        let (log, omitted) = output::report(&self.kept);
         WorkerError::Died {
             fmu: self.fmu.clone(),
             death,
             call,
             time,
             log,
+            omitted,
         }
     }
 }
@@ -469,22 +516,53 @@ fn accept(listener: &UnixListener, child: &mut Child) -> Result<UnixStream, Stri
 
 impl Drop for Connection {
     fn drop(&mut self) {
+        if self.reaped {
+            return;
+        }
         // Closing the socket ends the worker's loop: it frees the instance
-        // and exits. One that does not within a second is killed.
+        // and exits. One that does not within a second is killed; so is
+        // whatever its FMU left running.
         let _ = self.writer.shutdown(std::net::Shutdown::Both);
         let started = Instant::now();
-        loop {
-            match self.child.try_wait() {
-                Ok(Some(_)) => break,
-                Ok(None) if started.elapsed() < Duration::from_secs(1) => {
-                    std::thread::sleep(Duration::from_millis(1))
-                }
-                _ => {
-                    let _ = self.child.kill();
-                    let _ = self.child.wait();
-                    break;
-                }
-            }
+        while !group::exited(&self.child) && started.elapsed() < Duration::from_secs(1) {
+            std::thread::sleep(Duration::from_millis(1));
         }
+        self.end_group();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[test]
+    fn a_frame_sent_in_parts_waits_across_read_timeouts_and_a_huge_length_is_refused() {
+        let (mut worker, parent) = UnixStream::pair().unwrap();
+        let mut inbox = Inbox::new(parent);
+        let mut frame = Vec::new();
+        protocol::encode(&Reply::Trace("fmi2DoStep(...)".into()), &mut frame).unwrap();
+        let (first, rest) = frame.split_at(5);
+        worker.write_all(first).unwrap();
+        assert!(inbox.fill(Duration::from_millis(5)).unwrap());
+        assert_eq!(inbox.frame().unwrap(), None);
+        let e = inbox.fill(Duration::from_millis(5)).unwrap_err();
+        assert!(matches!(
+            e.kind(),
+            io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+        ));
+        worker.write_all(rest).unwrap();
+        assert!(inbox.fill(Duration::from_millis(5)).unwrap());
+        let body = inbox.frame().unwrap().expect("the whole frame");
+        let reply: Reply = postcard::from_bytes(&inbox.buf[body]).unwrap();
+        assert_eq!(reply, Reply::Trace("fmi2DoStep(...)".into()));
+
+        // A garbled length of 4 GB: refused at its four bytes.
+        worker.write_all(&u32::MAX.to_le_bytes()).unwrap();
+        assert!(inbox.fill(Duration::from_millis(5)).unwrap());
+        let e = inbox.frame().unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+        assert!(inbox.buf.capacity() < 1 << 20);
+        drop(worker);
     }
 }

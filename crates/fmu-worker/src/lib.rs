@@ -9,28 +9,36 @@
 //!   that drives a `Simulator` (environments, experiments) runs on it
 //!   unchanged, with the same FMI calls and values as in process.
 //! * [`simulate_isolated`] runs fmi2's simulation loop (`fmu simulate`) in a
-//!   worker and streams its rows back.
+//!   worker and streams its rows back; [`smoke_test_isolated`] runs fmi2's
+//!   life-cycle smoke test (`fmu validate --run`) in one.
 //! * The worker is [`worker_main`], served by `tclrl __fmu-worker` (the CLI
 //!   runs itself, [`WorkerCommand::this_executable`]) or by the
 //!   `tclrl-fmu-worker` binary of this crate, for front ends that are not
 //!   `tclrl` (the Python module): [`WorkerCommand`] says which, and
 //!   `$TCLRL_FMU_WORKER` overrides it.
 //! * How the parent starts, watches and diagnoses a worker: [`launch`];
-//!   what they say: [`protocol`].
+//!   what they say: [`protocol`]; what the FMU prints, kept bounded:
+//!   [`output`].
 //!
 //! The parent never loads the FMU's code: it reads the model description
 //! from the archive (`fmi2::FmuArchive`) and leaves opening to the worker.
 
+mod black_box;
 pub mod error;
+mod group;
 pub mod launch;
+pub mod output;
 pub mod protocol;
 pub mod proxy;
 mod serve;
 mod simulate;
+mod smoke;
 
-pub use error::{Death, WorkerError};
-pub use launch::{IsolationOptions, WorkerCommand, KEPT_LINES};
+pub use error::{Death, Omitted, WorkerError};
+pub use launch::{IsolationOptions, WorkerCommand};
+pub use output::{KEPT_BYTES, KEPT_LINE, KEPT_LINES, MAX_LINE};
 pub use protocol::Drive;
 pub use proxy::IsolatedSimulator;
 pub use serve::worker_main;
 pub use simulate::simulate_isolated;
+pub use smoke::smoke_test_isolated;

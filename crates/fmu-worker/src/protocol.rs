@@ -9,7 +9,10 @@
 //! and at most one step, then the values to read, so that one step of an
 //! episode is one round trip. A simulation session (`fmu simulate`) is
 //! `Simulate`, answered by `Row`s, `NonFinite`, `Trace`, `Log` and
-//! `Heartbeat` frames and a final `Finished` or `SimulationFailed`.
+//! `Heartbeat` frames and a final `Finished` or `SimulationFailed`. A
+//! smoke test (`fmu validate --run`) is `SmokeTest`, answered by a `Trace`
+//! per FMI call, `Log` frames and a final `SmokeTestDone` (or
+//! `SimulationFailed` when the FMU cannot be opened).
 
 use std::io::{self, Read, Write};
 use std::path::PathBuf;
@@ -18,8 +21,10 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use simulator::SimError;
 
-/// The largest frame accepted (a corrupt length must not allocate gigabytes).
-pub const MAX_FRAME: usize = 256 << 20;
+/// The largest frame accepted (a corrupt length must not allocate
+/// gigabytes; frames are read as their bytes arrive, never allocated from
+/// the length alone).
+pub const MAX_FRAME: usize = 64 << 20;
 
 /// A call the proxy makes on the worker's simulator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -137,6 +142,13 @@ pub enum Request {
         fmu: PathBuf,
         unpack_cache: Option<PathBuf>,
         options: Box<SimulateRequest>,
+    },
+    /// Run fmi2's life-cycle smoke test (`fmu validate --run`) with
+    /// `steps` steps, streaming each call's trace line.
+    SmokeTest {
+        fmu: PathBuf,
+        unpack_cache: Option<PathBuf>,
+        steps: u64,
     },
 }
 
@@ -268,12 +280,14 @@ pub enum Reply {
         time: f64,
         error: WireError,
     },
-    /// A message the FMU logged (`level` as the `log` crate's, 1 = error).
+    /// A message the FMU logged (`level` as the `log` crate's, 1 = error),
+    /// cut to [`crate::MAX_LINE`] bytes: `cut` more were left out.
     Log {
         level: u8,
         instance: String,
         category: String,
         message: String,
+        cut: u64,
     },
     /// `fmu simulate`: one row.
     Row { time: f64, values: Vec<WireValue> },
@@ -293,6 +307,8 @@ pub enum Reply {
     },
     /// `fmu simulate` failed (or opening the FMU did).
     SimulationFailed(String),
+    /// The smoke test ran to its end: its first failure, if any.
+    SmokeTestDone { failure: Option<String> },
 }
 
 /// Encode `msg` as one frame into `buf` (cleared first).
@@ -331,8 +347,11 @@ pub fn recv<T: DeserializeOwned>(r: &mut impl Read, buf: &mut Vec<u8>) -> io::Re
             format!("frame of {len} bytes is beyond the limit of {MAX_FRAME}"),
         ));
     }
-    buf.resize(len, 0);
-    r.read_exact(buf)?;
+    buf.clear();
+    let got = r.take(len as u64).read_to_end(buf)?;
+    if got < len {
+        return Err(io::ErrorKind::UnexpectedEof.into());
+    }
     postcard::from_bytes(buf)
         .map(Some)
         .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
@@ -379,6 +398,18 @@ mod tests {
         assert!(recv::<Reply>(&mut &cut[..], &mut buf).is_err());
         let huge = (MAX_FRAME as u32 + 1).to_le_bytes();
         assert!(recv::<Reply>(&mut &huge[..], &mut buf).is_err());
+        let four_gb = u32::MAX.to_le_bytes();
+        assert!(recv::<Reply>(&mut &four_gb[..], &mut buf).is_err());
+    }
+
+    #[test]
+    fn a_length_prefix_alone_allocates_nothing() {
+        let mut wire = (MAX_FRAME as u32).to_le_bytes().to_vec();
+        wire.extend_from_slice(b"only a few bytes");
+        let mut buf = Vec::new();
+        let e = recv::<Reply>(&mut &wire[..], &mut buf).unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::UnexpectedEof);
+        assert!(buf.capacity() < 1 << 20, "{} bytes", buf.capacity());
     }
 
     #[test]

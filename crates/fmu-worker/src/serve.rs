@@ -16,12 +16,16 @@ use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use fmi2::simulation::{OutputColumn, RecorderError};
-use fmi2::{Fmu, LogRecord, OpenOptions, Recorder, SimulationEnd, SimulationOptions};
+use fmi2::simulation::{check_log_categories, simulate_stepper, OutputColumn, RecorderError};
+use fmi2::{
+    Fmu, InstanceOptions, Interface, LogRecord, OpenOptions, Recorder, SimulationEnd,
+    SimulationOptions, SimulationPlan,
+};
 use fmu_backend::{FmuSimulator, SimulatorHooks};
 use simulator::{SimError, Simulator, StepOutcome, VarId};
 
-use crate::launch::{write_black_box, BLACK_BOX_LEN};
+use crate::black_box::{self, Announced, BlackBox, SharedBlackBox};
+use crate::output::{cut_to, MAX_LINE};
 use crate::protocol::{self, Drive, Op, Reply, Request, SimulateRequest, WireValue};
 
 /// The parent's end of the socket, shared by the main loop, the FMU's log
@@ -64,8 +68,9 @@ pub fn worker_main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     }
 }
 
-/// Exit when the parent is gone (its socket may stay open in a hung FMU
-/// call, or the FMU may loop forever without reading it).
+/// End when the parent is gone (its socket may stay open in a hung FMU
+/// call, or the FMU may loop forever without reading it), with whatever
+/// the FMU forked: the worker's whole process group.
 fn watch_parent() {
     let parent = std::os::unix::process::parent_id();
     let _ = std::thread::Builder::new()
@@ -73,7 +78,7 @@ fn watch_parent() {
         .spawn(move || loop {
             std::thread::sleep(Duration::from_millis(250));
             if std::os::unix::process::parent_id() != parent {
-                std::process::exit(3);
+                crate::group::end_own_group();
             }
         });
 }
@@ -115,12 +120,17 @@ fn serve(socket: &Path) -> Result<(), String> {
             unpack_cache,
             options,
         }) => serve_simulation(&fmu, unpack_cache, *options, &sink, black_box),
+        Some(Request::SmokeTest {
+            fmu,
+            unpack_cache,
+            steps,
+        }) => serve_smoke_test(&fmu, unpack_cache, steps, &sink, black_box),
         Some(other) => Err(format!("unexpected first request {other:?}")),
     }
 }
 
 /// The FMU's log messages, sent at once (they must survive a crash that
-/// follows them).
+/// follows them), each cut to [`MAX_LINE`] bytes.
 fn message_handler(sink: &SharedSink) -> fmi2::MessageHandler {
     let sink = sink.clone();
     Arc::new(move |r: &LogRecord| {
@@ -129,12 +139,14 @@ fn message_handler(sink: &SharedSink) -> fmi2::MessageHandler {
             fmi2::Fmi2Status::Warning | fmi2::Fmi2Status::Discard => 2,
             _ => 1,
         };
+        let (message, cut) = cut_to(&r.message, MAX_LINE);
         let mut s = lock(&sink);
         let _ = s.send(&Reply::Log {
             level,
-            instance: r.instance_name.clone(),
-            category: r.category.clone(),
-            message: r.message.clone(),
+            instance: cut_to(&r.instance_name, 256).0,
+            category: cut_to(&r.category, 256).0,
+            message,
+            cut,
         });
         let _ = s.flush();
     })
@@ -171,10 +183,10 @@ fn serve_simulator(
         Ok(f) => f,
         Err(m) => return fail_open(sink, m),
     };
-    let mut record = [0u8; BLACK_BOX_LEN];
+    let mut black_box = BlackBox::new(black_box);
     let hooks = SimulatorHooks {
         call: Some(Box::new(move |call: &'static str, time: f64| {
-            write_black_box(&black_box, &mut record, 0, call, time)
+            black_box.entering(call, time)
         })),
         messages: Some(message_handler(sink)),
     };
@@ -330,10 +342,57 @@ impl Recorder for RowSender {
     }
 }
 
+/// How the call trace goes to the parent.
+#[derive(Clone, Copy, PartialEq)]
+enum TraceTo {
+    /// Only heartbeats, at most every [`FLUSH_EVERY`] (they keep the
+    /// parent's step timeout from expiring between rows).
+    Heartbeats,
+    /// Every line, flushed at least every [`FLUSH_EVERY`].
+    Buffered,
+    /// Every line, flushed at once (the smoke test: each call must reach
+    /// the parent before the next one may crash).
+    EachAtOnce,
+}
+
+/// The call logger of a worker: after every FMI call the black box notes
+/// it (a crash is then in the call after it, unless a stepper named the
+/// next one) and the parent gets the trace line or a heartbeat.
+fn call_logger(
+    sink: &SharedSink,
+    black_box: SharedBlackBox,
+    start_time: f64,
+    to: TraceTo,
+) -> fmi2::CallLogger {
+    let sink = sink.clone();
+    let mut last_sent = Instant::now();
+    // The communication time of the next call: the start, then the end of
+    // the last step done.
+    let mut time = start_time;
+    Box::new(move |line: &str| {
+        if let Some(t) = time_after_step(line) {
+            time = t;
+        }
+        black_box::lock(&black_box).traced(line, time);
+        if to != TraceTo::Heartbeats || last_sent.elapsed() >= FLUSH_EVERY {
+            let mut s = lock(&sink);
+            let msg = match to {
+                TraceTo::Heartbeats => Reply::Heartbeat,
+                _ => Reply::Trace(line.to_string()),
+            };
+            let _ = s.send(&msg);
+            if to == TraceTo::EachAtOnce || s.last_flush.elapsed() >= FLUSH_EVERY {
+                let _ = s.flush();
+            }
+            last_sent = Instant::now();
+        }
+    })
+}
+
 fn simulation_options(
     o: SimulateRequest,
     sink: &SharedSink,
-    black_box: File,
+    black_box: &SharedBlackBox,
 ) -> Result<SimulationOptions, String> {
     let inputs = o
         .input_file
@@ -346,35 +405,12 @@ fn simulation_options(
         .map(Duration::try_from_secs_f64)
         .transpose()
         .map_err(|e| format!("timeout: {e}"))?;
-    let trace = o.trace_calls;
-    let tsink = sink.clone();
-    let mut record = [0u8; BLACK_BOX_LEN];
-    let mut last_sent = Instant::now();
-    // The communication time of the next call: the start, then the end of
-    // the last step done.
-    let mut time = o.start_time.unwrap_or(0.0);
-    // After every FMI call: the black box names it (a crash is then in the
-    // call after it), the trace goes out if asked for, and a heartbeat
-    // keeps the parent's step timeout from expiring between rows.
-    let call_logger: fmi2::CallLogger = Box::new(move |line: &str| {
-        if let Some(t) = time_after_step(line) {
-            time = t;
-        }
-        write_black_box(&black_box, &mut record, 1, line, time);
-        if trace || last_sent.elapsed() >= FLUSH_EVERY {
-            let mut s = lock(&tsink);
-            let msg = if trace {
-                Reply::Trace(line.to_string())
-            } else {
-                Reply::Heartbeat
-            };
-            let _ = s.send(&msg);
-            if s.last_flush.elapsed() >= FLUSH_EVERY {
-                let _ = s.flush();
-            }
-            last_sent = Instant::now();
-        }
-    });
+    let to = if o.trace_calls {
+        TraceTo::Buffered
+    } else {
+        TraceTo::Heartbeats
+    };
+    let call_logger = call_logger(sink, black_box.clone(), o.start_time.unwrap_or(0.0), to);
     Ok(SimulationOptions {
         interface: o.drive.interface(),
         start_time: o.start_time,
@@ -427,7 +463,8 @@ fn serve_simulation(
         Ok(d) => d,
         Err(m) => return fail_open(sink, m),
     };
-    let options = match simulation_options(request, sink, black_box) {
+    let black_box = BlackBox::shared(black_box);
+    let options = match simulation_options(request, sink, &black_box) {
         Ok(o) => o,
         Err(m) => return fail_open(sink, m),
     };
@@ -436,7 +473,7 @@ fn serve_simulation(
         columns: Vec::new(),
         values: Vec::new(),
     };
-    let result = me_driver::simulate_streaming(&fmu, options, driver, &mut rows);
+    let result = simulate_announced(&fmu, options, driver, &mut rows, &black_box);
     drop(fmu);
     let reply = match result {
         Ok(summary) => Reply::Finished {
@@ -452,6 +489,88 @@ fn serve_simulation(
     };
     let mut s = lock(sink);
     s.send(&reply).map_err(|e| e.to_string())?;
+    s.flush().map_err(|e| e.to_string())
+}
+
+/// `me_driver::simulate_streaming` (the very loop of an `fmu simulate` in
+/// process), its stepper [`Announced`]: each FMI call is in the black box
+/// before it is made.
+fn simulate_announced(
+    fmu: &Fmu,
+    mut options: SimulationOptions,
+    driver: me_driver::DriverOptions,
+    recorder: &mut dyn Recorder,
+    black_box: &SharedBlackBox,
+) -> Result<fmi2::SimulationSummary, fmi2::SimulationError> {
+    let plan = SimulationPlan::new(fmu.model_description(), &options)?;
+    check_log_categories(fmu, &options)?;
+    let name = options
+        .instance_name
+        .clone()
+        .unwrap_or_else(|| "instance".into());
+    let instance_options = InstanceOptions {
+        visible: false,
+        logging_on: options.debug_logging.is_some(),
+        call_logger: options.call_logger.take(),
+        message_handler: options.message_handler.take(),
+    };
+    black_box::lock(black_box).entering("fmi2Instantiate", plan.grid.start);
+    if plan.interface == Interface::CoSimulation {
+        let inst = fmu.instantiate_with(&name, instance_options)?;
+        let mut stepper = Announced {
+            inner: inst,
+            black_box: black_box.clone(),
+        };
+        simulate_stepper(&mut stepper, &plan, options, recorder)
+    } else {
+        let inst =
+            me_driver::ModelExchangeDriver::instantiate(fmu, &name, instance_options, driver)?;
+        let mut stepper = Announced {
+            inner: inst,
+            black_box: black_box.clone(),
+        };
+        simulate_stepper(&mut stepper, &plan, options, recorder)
+    }
+}
+
+/// `fmu validate --run` in the worker: fmi2's smoke test, each call's
+/// trace line sent as it is made.
+fn serve_smoke_test(
+    path: &Path,
+    unpack_cache: Option<PathBuf>,
+    steps: u64,
+    sink: &SharedSink,
+    black_box: File,
+) -> Result<(), String> {
+    let fmu = match open(path, unpack_cache) {
+        Ok(f) => f,
+        Err(m) => return fail_open(sink, m),
+    };
+    let black_box = BlackBox::shared(black_box);
+    let start = fmu
+        .model_description()
+        .default_experiment
+        .and_then(|d| d.start_time)
+        .unwrap_or(0.0);
+    // The smoke test's first call.
+    black_box::lock(&black_box).entering("fmi2Instantiate", start);
+    let options = InstanceOptions {
+        call_logger: Some(call_logger(
+            sink,
+            black_box.clone(),
+            start,
+            TraceTo::EachAtOnce,
+        )),
+        message_handler: Some(message_handler(sink)),
+        ..InstanceOptions::default()
+    };
+    let report = fmi2::smoke_test_fmu(&fmu, steps, options);
+    drop(fmu);
+    let mut s = lock(sink);
+    s.send(&Reply::SmokeTestDone {
+        failure: report.failure,
+    })
+    .map_err(|e| e.to_string())?;
     s.flush().map_err(|e| e.to_string())
 }
 

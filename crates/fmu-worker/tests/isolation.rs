@@ -82,6 +82,7 @@ fn assert_died(e: &WorkerError, want: impl Fn(&Death) -> bool, time: f64) {
         call,
         time: t,
         log,
+        ..
     } = e
     else {
         panic!("{e:?}")

@@ -37,6 +37,10 @@ pub enum FmuCommand {
         /// Communication steps of the --run cycle before the reset.
         #[arg(long, default_value_t = 3, requires = "run")]
         steps: u64,
+        /// How --run runs the FMU: in a worker process (the default for
+        /// FMUs not exported by tclrl), as `fmu simulate` does.
+        #[command(flatten)]
+        isolation: crate::isolation::IsolationArgs,
     },
 }
 
@@ -56,6 +60,11 @@ pub fn run(cmd: FmuCommand) -> Result<()> {
             Ok(())
         }
         FmuCommand::Simulate(args) => simulate::run(&args),
-        FmuCommand::Validate { fmu, run, steps } => validate::run(&fmu, run, steps),
+        FmuCommand::Validate {
+            fmu,
+            run,
+            steps,
+            isolation,
+        } => validate::run(&fmu, run, steps, &isolation),
     }
 }

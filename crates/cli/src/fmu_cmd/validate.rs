@@ -1,11 +1,18 @@
 //! `tclrl fmu validate`: the static checks of fmi2's `validate_fmu` (the
-//! FMU's code is not loaded), and with `--run` its smoke test.
+//! FMU's code is not loaded), and with `--run` its smoke test, in a worker
+//! process unless the FMU is tclrl's own or `--in-process` says otherwise
+//! (the policy of `fmu simulate`, see `crate::isolation`).
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 
-pub fn run(fmu: &Path, smoke: bool, steps: u64) -> Result<()> {
+use crate::isolation::IsolationArgs;
+
+pub fn run(fmu: &Path, smoke: bool, steps: u64, isolation: &IsolationArgs) -> Result<()> {
+    if !smoke && isolation.given() {
+        bail!("--isolate, --in-process and --step-timeout apply to the smoke test: add --run");
+    }
     let problems =
         fmi2::validate_fmu(fmu).with_context(|| format!("validating {}", fmu.display()))?;
     for p in &problems {
@@ -25,13 +32,7 @@ pub fn run(fmu: &Path, smoke: bool, steps: u64) -> Result<()> {
     }
     let mut failed = !problems.is_empty();
     if smoke {
-        println!("smoke test (loads and runs the FMU's code):");
-        let report =
-            fmi2::smoke_test(fmu, steps).with_context(|| format!("loading {}", fmu.display()))?;
-        for call in &report.calls {
-            println!("  {call}");
-        }
-        match &report.failure {
+        match smoke_test(fmu, steps, isolation)? {
             None => println!("smoke test passed"),
             Some(why) => {
                 println!("smoke test failed: {why}");
@@ -53,4 +54,35 @@ pub fn run(fmu: &Path, smoke: bool, steps: u64) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Run the smoke test, printing each call as it is made; its failure, if
+/// any (a call's error status, or the worker's death).
+fn smoke_test(fmu: &Path, steps: u64, isolation: &IsolationArgs) -> Result<Option<String>> {
+    let archive =
+        fmi2::FmuArchive::read(fmu).with_context(|| format!("loading {}", fmu.display()))?;
+    let md = archive.model_description();
+    let print_call = |line: &str| println!("  {line}");
+    match isolation.decide(md)? {
+        None => {
+            println!("smoke test (loads and runs the FMU's code in this process):");
+            let fmu = crate::cache::open_fmu(fmu)?;
+            let options = fmi2::InstanceOptions {
+                call_logger: Some(Box::new(print_call)),
+                ..fmi2::InstanceOptions::default()
+            };
+            Ok(fmi2::smoke_test_fmu(&fmu, steps, options).failure)
+        }
+        Some(iso) => {
+            println!("smoke test (loads and runs the FMU's code in a worker process):");
+            let mut on_call = print_call;
+            match fmu_worker::smoke_test_isolated(fmu, &md.model_name, steps, &mut on_call, &iso) {
+                Ok(report) => Ok(report.failure),
+                Err(e @ fmu_worker::WorkerError::Simulation(_)) => {
+                    Err(e).with_context(|| format!("loading {}", fmu.display()))
+                }
+                Err(e) => Ok(Some(e.to_string())),
+            }
+        }
+    }
 }
