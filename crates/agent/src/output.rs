@@ -2,7 +2,9 @@
 //! temporary file in the same directory, flushed and synced, then renamed
 //! over the target. A run that stops halfway leaves at most a hidden
 //! `.<name>.tmp-*` file, never a truncated file under the real name; special
-//! files (devices, FIFOs) are refused, never replaced.
+//! files (devices, FIFOs) are refused, never replaced. An experiment's files
+//! go through its run directory ([`Outputs`] of a `run_dir::RunDir`), which
+//! records each, so that a later `--overwrite` removes exactly those.
 
 use std::path::Path;
 
@@ -17,18 +19,72 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), AgentError> {
     Ok(outfile::write_atomic(path, bytes)?)
 }
 
+/// Where output files go: a run directory, which records each in its
+/// manifest, or plain [`Files`] (outputs outside any run directory).
+pub trait Outputs: Sync {
+    /// Write `bytes` to `path` atomically.
+    fn write(&self, path: &Path, bytes: &[u8]) -> Result<(), AgentError>;
+    /// Write `path` atomically by a writer that insists on a path of its
+    /// own: `fill` writes the temporary it is given, completely.
+    fn write_via(
+        &self,
+        path: &Path,
+        fill: &mut dyn FnMut(&Path) -> Result<(), AgentError>,
+    ) -> Result<(), AgentError>;
+}
+
+/// Plain output files (atomic, regular files only), recorded nowhere.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Files;
+
+impl Outputs for Files {
+    fn write(&self, path: &Path, bytes: &[u8]) -> Result<(), AgentError> {
+        write_atomic(path, bytes)
+    }
+    fn write_via(
+        &self,
+        path: &Path,
+        fill: &mut dyn FnMut(&Path) -> Result<(), AgentError>,
+    ) -> Result<(), AgentError> {
+        // An error drops `file`, which removes the temporary.
+        let file = outfile::AtomicFile::create(path)?;
+        fill(file.temp_path())?;
+        Ok(file.commit()?)
+    }
+}
+
+impl Outputs for run_dir::RunDir {
+    fn write(&self, path: &Path, bytes: &[u8]) -> Result<(), AgentError> {
+        Ok(run_dir::RunDir::write(self, path, bytes)?)
+    }
+    fn write_via(
+        &self,
+        path: &Path,
+        fill: &mut dyn FnMut(&Path) -> Result<(), AgentError>,
+    ) -> Result<(), AgentError> {
+        let file = self.create(path)?;
+        fill(file.temp_path())?;
+        Ok(file.commit()?)
+    }
+}
+
 /// Serialise rows as CSV (header from the field names) and write atomically.
-pub fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), AgentError> {
+pub fn write_csv<T: Serialize>(
+    out: &dyn Outputs,
+    path: &Path,
+    rows: &[T],
+) -> Result<(), AgentError> {
     let mut w = csv::Writer::from_writer(Vec::new());
     for r in rows {
         w.serialize(r).map_err(|e| AgentError::format(path, e))?;
     }
     let bytes = w.into_inner().map_err(|e| AgentError::format(path, e))?;
-    write_atomic(path, &bytes)
+    out.write(path, &bytes)
 }
 
 /// Write a table with a dynamic header (e.g. one column per action).
 pub fn write_csv_records(
+    out: &dyn Outputs,
     path: &Path,
     header: &[String],
     rows: &[Vec<String>],
@@ -40,7 +96,7 @@ pub fn write_csv_records(
         w.write_record(r).map_err(|e| AgentError::format(path, e))?;
     }
     let bytes = w.into_inner().map_err(|e| AgentError::format(path, e))?;
-    write_atomic(path, &bytes)
+    out.write(path, &bytes)
 }
 
 /// Read rows written by [`write_csv`].
@@ -51,10 +107,14 @@ pub fn read_csv<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>, AgentError> 
         .map_err(|e| AgentError::format(path, e))
 }
 
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), AgentError> {
+pub fn write_json<T: Serialize>(
+    out: &dyn Outputs,
+    path: &Path,
+    value: &T,
+) -> Result<(), AgentError> {
     let mut s = serde_json::to_string_pretty(value).map_err(|e| AgentError::format(path, e))?;
     s.push('\n');
-    write_atomic(path, s.as_bytes())
+    out.write(path, s.as_bytes())
 }
 
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, AgentError> {
@@ -96,8 +156,8 @@ mod tests {
     fn atomic_write_replaces_whole_file_and_leaves_no_temp() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.json");
-        write_json(&p, &vec![1, 2, 3]).unwrap();
-        write_json(&p, &vec![4]).unwrap();
+        write_json(&Files, &p, &vec![1, 2, 3]).unwrap();
+        write_json(&Files, &p, &vec![4]).unwrap();
         let back: Vec<i32> = read_json(&p).unwrap();
         assert_eq!(back, vec![4]);
         let names: Vec<_> = std::fs::read_dir(dir.path())
@@ -149,7 +209,7 @@ mod tests {
                 terminated: true,
             },
         ];
-        write_csv(&p, &rows).unwrap();
+        write_csv(&Files, &p, &rows).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         assert!(text.starts_with("repeat,phase,episode,mse,steps,seed,k,terminated\n"));
         assert_eq!(read_csv::<EpisodeRecord>(&p).unwrap(), rows);

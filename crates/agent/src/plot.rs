@@ -10,7 +10,7 @@ use plotters::prelude::*;
 
 use crate::env::Trajectory;
 use crate::error::AgentError;
-use crate::output::write_atomic;
+use crate::output::Outputs;
 use crate::stats::quantile;
 
 const FONT: &str = "sans-serif";
@@ -42,7 +42,7 @@ trait Figure {
 }
 
 /// Write `<stem>.svg` and `<stem>.png`.
-fn render<F: Figure>(stem: &Path, fig: &F) -> Result<(), AgentError> {
+fn render<F: Figure>(out: &dyn Outputs, stem: &Path, fig: &F) -> Result<(), AgentError> {
     register_fonts();
     let svg_path = stem.with_extension("svg");
     let png_path = stem.with_extension("png");
@@ -56,16 +56,13 @@ fn render<F: Figure>(stem: &Path, fig: &F) -> Result<(), AgentError> {
         fig.draw(&root).map_err(|m| err(&svg_path, m))?;
         root.present().map_err(|e| err(&svg_path, e.to_string()))?;
     }
-    write_atomic(&svg_path, svg.as_bytes())?;
-    let png = outfile::AtomicFile::create(&png_path)?;
-    {
-        // The encoder writes the temporary by path; an error drops `png`,
-        // which removes it.
-        let root = BitMapBackend::new(png.temp_path(), fig.size()).into_drawing_area();
+    out.write(&svg_path, svg.as_bytes())?;
+    // The encoder writes the temporary by path.
+    out.write_via(&png_path, &mut |tmp| {
+        let root = BitMapBackend::new(tmp, fig.size()).into_drawing_area();
         fig.draw(&root).map_err(|m| err(&png_path, m))?;
-        root.present().map_err(|e| err(&png_path, e.to_string()))?;
-    }
-    Ok(png.commit()?)
+        root.present().map_err(|e| err(&png_path, e.to_string()))
+    })
 }
 
 fn e2s<E: std::fmt::Display>(e: E) -> String {
@@ -162,6 +159,7 @@ impl Figure for Lines<'_> {
 /// Line plot of `series` (first one emphasised) with labelled horizontal
 /// reference lines.
 pub fn lines(
+    out: &dyn Outputs,
     stem: &Path,
     title: &str,
     xlabel: &str,
@@ -170,6 +168,7 @@ pub fn lines(
     hlines: &[(String, f64)],
 ) -> Result<(), AgentError> {
     render(
+        out,
         stem,
         &Lines {
             title,
@@ -248,12 +247,14 @@ impl Figure for Behaviour<'_> {
 /// and RPL) over time, one panel per trajectory, on a shared axis; each
 /// panel's title gives the episode's metric.
 pub fn behaviour(
+    out: &dyn Outputs,
     stem: &Path,
     panels: &[(String, &Trajectory, f64)],
     columns: &[String],
     metric_name: &str,
 ) -> Result<(), AgentError> {
     render(
+        out,
         stem,
         &Behaviour {
             panels,
@@ -358,12 +359,14 @@ impl Figure for Boxes<'_> {
 
 /// Box plots (median, quartiles, Tukey whiskers, outliers) side by side.
 pub fn boxplot(
+    out: &dyn Outputs,
     stem: &Path,
     title: &str,
     ylabel: &str,
     groups: &[(String, Vec<f64>)],
 ) -> Result<(), AgentError> {
     render(
+        out,
         stem,
         &Boxes {
             title,
@@ -382,6 +385,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let stem = dir.path().join("box");
         boxplot(
+            &crate::output::Files,
             &stem,
             "Test MSE",
             "episode MSE",

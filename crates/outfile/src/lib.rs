@@ -13,8 +13,14 @@
 //!   node is refused with [`OutputError`] naming the path and its kind, and
 //!   left untouched. (Running as root, `--out /dev/null` must not replace the
 //!   system's `/dev/null` with a regular file.)
-//! * **Permissions**: the temporary is created like any file the user creates
-//!   (mode 0666 masked by the umask), so outputs are not left 0600.
+//! * **Permissions**: a new output is created like any file the user creates
+//!   (mode 0666 masked by the umask), so outputs are not left 0600; an
+//!   existing output keeps its permission bits when replaced. An existing
+//!   output that is read-only (no write bit, or not writable by this user)
+//!   is refused with [`OutputError::ReadOnly`]: the user protected it.
+//! * **Temporaries** are named `.<name>.tmp-<pid>-<n>[.<ext>]` and nothing
+//!   else is: [`remove_stale_temps`] removes those of writers that no longer
+//!   run (a process killed outright cannot remove its own).
 //! * Missing parent directories are created.
 //!
 //! ```
@@ -24,9 +30,10 @@
 //! assert_eq!(std::fs::read(&path).unwrap(), b"time,x\n0,1\n");
 //! ```
 
+use std::ffi::OsStr;
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
-use std::os::unix::fs::FileTypeExt;
+use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -43,8 +50,11 @@ pub enum OutputError {
     IsDirectory { path: PathBuf },
     /// The target is a symbolic link to nothing; creating its target could
     /// write anywhere the link points.
-    #[error("{}: is a dangling symbolic link; refusing to create what it points to", path.display())]
-    DanglingSymlink { path: PathBuf },
+    #[error("{}: is a symbolic link to {}, which does not exist; refusing to create what it points to (create it first, or remove the link)", path.display(), points_to.display())]
+    DanglingSymlink { path: PathBuf, points_to: PathBuf },
+    /// The target exists and is read-only: the user protected it.
+    #[error("{}: is read-only (mode {mode:04o}); not replaced: make it writable (chmod u+w) or remove it first", path.display())]
+    ReadOnly { path: PathBuf, mode: u32 },
     /// The file system refused.
     #[error("writing {}: {source}", path.display())]
     Io {
@@ -78,10 +88,24 @@ fn special_kind(t: std::fs::FileType) -> &'static str {
     }
 }
 
+/// Refuse an existing regular file that is read-only: no write bit at all
+/// (which root would otherwise ignore) or not writable by this user.
+fn check_writable(path: &Path, meta: &std::fs::Metadata) -> Result<(), OutputError> {
+    let mode = meta.mode() & 0o7777;
+    if mode & 0o222 == 0 || rustix::fs::access(path, rustix::fs::Access::WRITE_OK).is_err() {
+        return Err(OutputError::ReadOnly {
+            path: path.to_path_buf(),
+            mode,
+        });
+    }
+    Ok(())
+}
+
 /// The regular file that writing `path` would replace: `path` itself when it
 /// does not exist or is a regular file, the canonical target when it is a
-/// symbolic link to a regular file. Anything else is an error, so callers
-/// can check an output path before a long run.
+/// symbolic link to a regular file. Anything else, or an existing file that
+/// is read-only, is an error, so callers can check an output path before a
+/// long run.
 pub fn resolve_target(path: &Path) -> Result<PathBuf, OutputError> {
     let meta = match std::fs::symlink_metadata(path) {
         Ok(m) => m,
@@ -90,6 +114,7 @@ pub fn resolve_target(path: &Path) -> Result<PathBuf, OutputError> {
     };
     let t = meta.file_type();
     if t.is_file() {
+        check_writable(path, &meta)?;
         return Ok(path.to_path_buf());
     }
     if t.is_dir() {
@@ -104,7 +129,11 @@ pub fn resolve_target(path: &Path) -> Result<PathBuf, OutputError> {
         });
     }
     match std::fs::metadata(path) {
-        Ok(m) if m.is_file() => std::fs::canonicalize(path).map_err(|e| OutputError::io(path, e)),
+        Ok(m) if m.is_file() => {
+            let target = std::fs::canonicalize(path).map_err(|e| OutputError::io(path, e))?;
+            check_writable(&target, &m)?;
+            Ok(target)
+        }
         Ok(m) if m.is_dir() => Err(OutputError::IsDirectory {
             path: path.to_path_buf(),
         }),
@@ -114,9 +143,81 @@ pub fn resolve_target(path: &Path) -> Result<PathBuf, OutputError> {
         }),
         Err(e) if e.kind() == io::ErrorKind::NotFound => Err(OutputError::DanglingSymlink {
             path: path.to_path_buf(),
+            points_to: std::fs::read_link(path).unwrap_or_default(),
         }),
         Err(e) => Err(OutputError::io(path, e)),
     }
+}
+
+/// The pid of the writer of `name` when it is one of this crate's
+/// temporaries (`.<name>.tmp-<pid>-<n>[.<ext>]`, the extension that of
+/// `<name>`), `None` for any other name.
+pub fn temp_writer_pid(name: &OsStr) -> Option<u32> {
+    let name = name.to_str()?;
+    let rest = name.strip_prefix('.')?;
+    let at = rest.rfind(".tmp-")?;
+    let (target, tail) = (&rest[..at], &rest[at + ".tmp-".len()..]);
+    if target.is_empty() {
+        return None;
+    }
+    let (pid, tail) = tail.split_once('-')?;
+    let digits = tail.bytes().take_while(u8::is_ascii_digit).count();
+    let (n, ext) = tail.split_at(digits);
+    let target_ext = Path::new(target)
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    let numeric = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    (numeric(pid) && numeric(n) && ext == target_ext)
+        .then(|| pid.parse().ok())
+        .flatten()
+}
+
+/// Whether process `pid` exists (a process of another user counts).
+fn process_alive(pid: u32) -> bool {
+    let Some(pid) = i32::try_from(pid)
+        .ok()
+        .and_then(rustix::process::Pid::from_raw)
+    else {
+        return false;
+    };
+    match rustix::process::test_kill_process(pid) {
+        Ok(()) => true,
+        Err(e) => e != rustix::io::Errno::SRCH,
+    }
+}
+
+/// Remove the temporaries in `dir` (not below it) whose writer no longer
+/// runs: only regular files named as [`temp_writer_pid`] recognises, never
+/// this process's own or a live process's. Returns what was removed.
+pub fn remove_stale_temps(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(OutputError::io(dir, e)),
+    };
+    let mut removed = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| OutputError::io(dir, e))?;
+        let Some(pid) = temp_writer_pid(&entry.file_name()) else {
+            continue;
+        };
+        if pid == std::process::id() || process_alive(pid) {
+            continue;
+        }
+        let path = entry.path();
+        // symlink_metadata: a link or special file with that name is not ours.
+        if !std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
+            continue;
+        }
+        match std::fs::remove_file(&path) {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(OutputError::io(&path, e)),
+        }
+    }
+    removed.sort();
+    Ok(removed)
 }
 
 static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
@@ -139,6 +240,10 @@ impl AtomicFile {
             _ => PathBuf::from("."),
         };
         std::fs::create_dir_all(&dir).map_err(|e| OutputError::io(&dir, e))?;
+        // An existing output keeps its permission bits (not setuid/setgid).
+        let keep_mode = std::fs::metadata(&target)
+            .ok()
+            .map(|m| std::fs::Permissions::from_mode(m.mode() & 0o777));
         let name = target
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -156,11 +261,17 @@ impl AtomicFile {
             // default mode 0666 is masked by the umask like any user file.
             match OpenOptions::new().write(true).create_new(true).open(&tmp) {
                 Ok(f) => {
+                    if let Some(mode) = &keep_mode {
+                        if let Err(e) = f.set_permissions(mode.clone()) {
+                            let _ = std::fs::remove_file(&tmp);
+                            return Err(OutputError::io(&tmp, e));
+                        }
+                    }
                     return Ok(AtomicFile {
                         target,
                         tmp,
                         writer: Some(BufWriter::new(f)),
-                    })
+                    });
                 }
                 Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
                 Err(e) => return Err(OutputError::io(&tmp, e)),
@@ -393,5 +504,99 @@ mod tests {
             .unwrap()
             .to_string_lossy()
             .starts_with(".fig.png.tmp-"));
+    }
+
+    #[test]
+    fn a_read_only_output_is_refused_and_left_as_it_was() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("kept.csv");
+        std::fs::write(&p, b"precious").unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o444)).unwrap();
+        let e = write_atomic(&p, b"new").unwrap_err();
+        assert!(
+            matches!(e, OutputError::ReadOnly { mode: 0o444, .. }),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("kept.csv") && e.to_string().contains("0444"),
+            "{e}"
+        );
+        // Through a link too.
+        let link = d.path().join("link.csv");
+        symlink(&p, &link).unwrap();
+        assert!(matches!(
+            write_atomic(&link, b"new"),
+            Err(OutputError::ReadOnly { .. })
+        ));
+        assert_eq!(std::fs::read(&p).unwrap(), b"precious");
+        let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o444);
+        assert!(leftovers(d.path()).is_empty());
+    }
+
+    #[test]
+    fn a_replaced_output_keeps_its_permission_bits() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("script.sh");
+        std::fs::write(&p, b"old").unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o640)).unwrap();
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o7777;
+        assert_eq!(mode, 0o640);
+    }
+
+    #[test]
+    fn a_dangling_link_names_what_it_points_to() {
+        let d = tempfile::tempdir().unwrap();
+        let link = d.path().join("out.csv");
+        symlink("missing/target.csv", &link).unwrap();
+        let msg = write_atomic(&link, b"x").unwrap_err().to_string();
+        assert!(
+            msg.contains("missing/target.csv") && msg.contains("does not exist"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn temporaries_are_recognised_by_their_exact_pattern() {
+        let pid = |n: &str| temp_writer_pid(OsStr::new(n));
+        assert_eq!(pid(".episodes.csv.tmp-123-4.csv"), Some(123));
+        assert_eq!(pid(".fig.png.tmp-9-0.png"), Some(9));
+        assert_eq!(pid(".config.tmp-7-1"), Some(7));
+        for not_ours in [
+            "episodes.csv",
+            ".episodes.csv.tmp-123-4",
+            ".episodes.csv.tmp-123-4.txt",
+            ".episodes.csv.tmp-x-4.csv",
+            ".episodes.csv.tmp-123.csv",
+            "episodes.csv.tmp-123-4.csv",
+            "..tmp-1-2",
+        ] {
+            assert_eq!(pid(not_ours), None, "{not_ours}");
+        }
+    }
+
+    #[test]
+    fn stale_temporaries_of_dead_writers_are_removed_and_nothing_else() {
+        let d = tempfile::tempdir().unwrap();
+        // A pid that cannot be running: beyond the kernel's pid_max.
+        let dead = d.path().join(".episodes.csv.tmp-99999999-0.csv");
+        std::fs::write(&dead, b"half").unwrap();
+        let live = d
+            .path()
+            .join(format!(".a.csv.tmp-{}-0.csv", std::process::id()));
+        std::fs::write(&live, b"mine").unwrap();
+        let mine = d.path().join("notes.tmp-99999999-0");
+        std::fs::write(&mine, b"user's").unwrap();
+        let fifo = d.path().join(".p.tmp-99999999-1");
+        mkfifo(&fifo);
+        let removed = remove_stale_temps(d.path()).unwrap();
+        assert_eq!(removed, vec![dead.clone()]);
+        assert!(!dead.exists() && live.exists() && mine.exists());
+        assert!(std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo());
     }
 }

@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use agent::output::Outputs;
 use agent::plot;
 
 use crate::{PaperError, ReproduceSummary, TrainResult};
@@ -28,12 +29,13 @@ fn curve(r: &TrainResult) -> Vec<(f64, f64)> {
         .collect()
 }
 
-pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperError> {
-    let dir = out.join("figures");
-    std::fs::create_dir_all(&dir).map_err(|e| agent::AgentError::Io {
-        path: dir.display().to_string(),
-        source: e,
-    })?;
+/// Draw the figures into `out` (the top run directory `files` writes,
+/// which creates `figures/`).
+pub(crate) fn draw(
+    files: &dyn Outputs,
+    out: &Path,
+    s: &ReproduceSummary,
+) -> Result<Figures, PaperError> {
     let figs = Figures {
         training_deterministic: "figures/training_deterministic".into(),
         training_stochastic: "figures/training_stochastic".into(),
@@ -71,6 +73,7 @@ pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperErr
             .collect();
         let w = runs.first().map_or(0, |r| r.smoothing_window);
         plot::lines(
+            files,
             &stem(rel),
             &format!("Training, {title} case (moving average of {w}, mean over repeats)"),
             "training episode",
@@ -91,6 +94,7 @@ pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperErr
         ));
     }
     plot::boxplot(
+        files,
         &stem(&figs.rpl_boxplot),
         "Test MSE vs constant RPL: Q-learning and the best constant k",
         "episode MSE",
@@ -111,6 +115,7 @@ pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperErr
         )
     };
     plot::lines(
+        files,
         &stem(&figs.rpl_medians),
         "Median test MSE vs constant RPL",
         "RPL, p.u.",
@@ -131,6 +136,7 @@ pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperErr
         .unwrap_or(&s.qlearning[0]);
     let k = &s.skip_transition;
     plot::boxplot(
+        files,
         &stem(&figs.skip_transition),
         "Test MSE with and without the transition (RPL 1.2, 1 s)",
         "episode MSE",
@@ -163,6 +169,7 @@ pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperErr
         groups.push((format!("k = {} (test-window best)", oracle.best_k), fresh));
     }
     plot::boxplot(
+        files,
         &stem(&figs.generalisation),
         "Test window 175-575 s: test MSE",
         "episode MSE",
@@ -180,6 +187,7 @@ pub(crate) fn draw(out: &Path, s: &ReproduceSummary) -> Result<Figures, PaperErr
         groups.push((format!("k = {}", r.best_k), r.competing_test_mse.clone()));
     }
     plot::boxplot(
+        files,
         &stem(&figs.table4),
         "Table 4 strategies: Q-learning test MSE",
         "episode MSE",

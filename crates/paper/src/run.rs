@@ -4,6 +4,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use agent::output::Outputs;
 use agent::{
     output, run_baseline, run_sweep, run_train, EpisodeRecord, KStats, Progress, RunContext,
     SimulatorFactory, Stats, TrainConfig, TrainSummary,
@@ -288,9 +289,13 @@ pub(crate) fn reproduce(
         simulator: opts.simulator.clone(),
         config: format!("backend = {:?}\n{plan_toml}", opts.backend),
     };
-    let _top = run_dir::RunDir::open(&opts.out_dir, &fingerprint, opts.mode)
+    let top = run_dir::RunDir::open(&opts.out_dir, &fingerprint, opts.mode)
         .map_err(|e| PaperError::Output(e.into()))?;
-    output::write_atomic(&opts.out_dir.join("plan.toml"), plan_toml.as_bytes())?;
+    for note in top.notes() {
+        progress.note(&format!("{}: {note}", opts.out_dir.display()));
+    }
+    let files: &dyn Outputs = &top;
+    files.write(&opts.out_dir.join("plan.toml"), plan_toml.as_bytes())?;
     let mut r = Runner::new(opts, factory, progress);
     let table1 = plan
         .table1
@@ -337,11 +342,11 @@ pub(crate) fn reproduce(
         report: opts.out_dir.join("report.md"),
     };
     summary.verdicts = verdict::verdicts(&summary);
-    let figs = figures::draw(&opts.out_dir, &summary)?;
+    let figs = figures::draw(files, &opts.out_dir, &summary)?;
     summary.total_wall_time_s = t0.elapsed().as_secs_f64();
     let markdown = report::render(&summary, &plan, &plan_toml, &figs);
-    output::write_atomic(&summary.report, markdown.as_bytes())?;
-    output::write_json(&opts.out_dir.join("summary.json"), &summary)?;
+    files.write(&summary.report, markdown.as_bytes())?;
+    output::write_json(files, &opts.out_dir.join("summary.json"), &summary)?;
     check_report(&markdown).map_err(|problems| PaperError::ReportCheck {
         path: summary.report.display().to_string(),
         problems,

@@ -1,12 +1,15 @@
 //! Every output file of an experiment: `episodes.csv` (column names from
 //! the environment: the metric's name and the action's label), trajectories,
-//! Q tables, `summary.json` and the figures (SVG + PNG).
+//! Q tables, `summary.json` and the figures (SVG + PNG), all through the
+//! run directory (which records each in its manifest).
 
 use std::path::Path;
 
+use run_dir::RunDir;
+
 use crate::env::Trajectory;
 use crate::error::AgentError;
-use crate::output::{self, EpisodeRecord};
+use crate::output::{self, EpisodeRecord, Outputs};
 use crate::plot;
 use crate::spec::EnvSpec;
 
@@ -18,6 +21,7 @@ use super::{SweepSummary, TrainSummary};
 /// `episodes.csv`: `repeat, phase, episode, <metric>, steps, seed,
 /// <action>, terminated` (for the feeder `mse` and `k`, as always).
 pub fn write_episodes(
+    out: &dyn Outputs,
     path: &Path,
     records: &[EpisodeRecord],
     metric_name: &str,
@@ -42,16 +46,16 @@ pub fn write_episodes(
         w.serialize(r).map_err(|e| AgentError::format(path, e))?;
     }
     let bytes = w.into_inner().map_err(|e| AgentError::format(path, e))?;
-    output::write_atomic(path, &bytes)
+    out.write(path, &bytes)
 }
 
 /// A trajectory as CSV (one row per sample).
-pub fn trajectory_csv(path: &Path, t: &Trajectory) -> Result<(), AgentError> {
+pub fn trajectory_csv(out: &dyn Outputs, path: &Path, t: &Trajectory) -> Result<(), AgentError> {
     let rows: Vec<Vec<String>> = t
         .rows()
         .map(|r| r.iter().map(|x| format!("{x:?}")).collect())
         .collect();
-    output::write_csv_records(path, &t.columns, &rows)
+    output::write_csv_records(out, path, &t.columns, &rows)
 }
 
 fn fmt_action(a: &[f64]) -> String {
@@ -75,7 +79,7 @@ fn episodes_ylabel(spec: &EnvSpec) -> String {
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn write_sweep(
-    dir: &Path,
+    out: &RunDir,
     spec: &EnvSpec,
     summary: &SweepSummary,
     phase: &str,
@@ -85,11 +89,13 @@ pub(crate) fn write_sweep(
     eval_eps: &[Episode],
     trajs: &[Trajectory],
 ) -> Result<(), AgentError> {
+    let dir = out.path();
     let label = spec.action_label();
     let metric = &spec.episode.metric_name;
-    write_episodes(&dir.join("episodes.csv"), records, metric, &label)?;
+    write_episodes(out, &dir.join("episodes.csv"), records, metric, &label)?;
     for (a, t) in actions.iter().zip(trajs) {
         trajectory_csv(
+            out,
             &dir.join(format!("trajectory_{phase}_{label}{}.csv", fmt_action(a))),
             t,
         )?;
@@ -106,6 +112,7 @@ pub(crate) fn write_sweep(
         ));
     }
     plot::boxplot(
+        out,
         &dir.join(format!("{metric}_by_{label}")),
         &format!("{}: episode {metric} per constant {label}", summary.label),
         &episodes_ylabel(spec),
@@ -124,11 +131,16 @@ pub(crate) fn write_sweep(
             )
         })
         .collect();
-    plot::behaviour(&dir.join("behaviour"), &panels, &plotted(spec), metric)?;
-    output::write_json(&dir.join("summary.json"), summary)
+    plot::behaviour(out, &dir.join("behaviour"), &panels, &plotted(spec), metric)?;
+    output::write_json(out, &dir.join("summary.json"), summary)
 }
 
-fn qtable_csv(path: &Path, spec: &EnvSpec, res: &RepeatResult) -> Result<(), AgentError> {
+fn qtable_csv(
+    out: &dyn Outputs,
+    path: &Path,
+    spec: &EnvSpec,
+    res: &RepeatResult,
+) -> Result<(), AgentError> {
     let label = spec.action_label();
     let enc = &res.encoder;
     let mut header: Vec<String> = vec!["state".into()];
@@ -166,38 +178,45 @@ fn qtable_csv(path: &Path, spec: &EnvSpec, res: &RepeatResult) -> Result<(), Age
             row
         })
         .collect();
-    output::write_csv_records(path, &header, &rows)
+    output::write_csv_records(out, path, &header, &rows)
 }
 
 pub(crate) fn write_train(
-    dir: &Path,
+    out: &RunDir,
     spec: &EnvSpec,
     summary: &TrainSummary,
     reference: &Reference,
     repeats: &[RepeatResult],
     curves: &[Vec<f64>],
 ) -> Result<(), AgentError> {
+    let dir = out.path();
     let label = spec.action_label();
     let metric = &spec.episode.metric_name;
     let mut records = reference.records.clone();
     for r in repeats {
         records.extend(r.records.iter().cloned());
     }
-    write_episodes(&dir.join("episodes.csv"), &records, metric, &label)?;
+    write_episodes(out, &dir.join("episodes.csv"), &records, metric, &label)?;
     for r in repeats {
-        qtable_csv(&dir.join(format!("qtable_r{}.csv", r.repeat)), spec, r)?;
+        qtable_csv(out, &dir.join(format!("qtable_r{}.csv", r.repeat)), spec, r)?;
     }
     let r0 = &repeats[0];
-    trajectory_csv(&dir.join("trajectory_test_r0.csv"), &r0.first_test)?;
-    trajectory_csv(&dir.join("trajectory_untrained_r0.csv"), &r0.first_train)?;
+    trajectory_csv(out, &dir.join("trajectory_test_r0.csv"), &r0.first_test)?;
+    trajectory_csv(
+        out,
+        &dir.join("trajectory_untrained_r0.csv"),
+        &r0.first_train,
+    )?;
     if !reference.baseline_trajectory.is_empty() {
         trajectory_csv(
+            out,
             &dir.join("trajectory_baseline.csv"),
             &reference.baseline_trajectory,
         )?;
     }
     if !reference.competing_trajectory.is_empty() {
         trajectory_csv(
+            out,
             &dir.join("trajectory_competing.csv"),
             &reference.competing_trajectory,
         )?;
@@ -234,6 +253,7 @@ pub(crate) fn write_train(
         hlines.push(("baseline (test median)".to_string(), b.median));
     }
     plot::lines(
+        out,
         &dir.join("training_curve"),
         &format!("Training: episode {metric}, moving average of {w}"),
         "training episode",
@@ -244,6 +264,7 @@ pub(crate) fn write_train(
     // Episode length over training (mean over repeats, smoothed).
     let steps_curve = moving_average(&summary.mean_train_steps, w);
     plot::lines(
+        out,
         &dir.join("episode_length"),
         &format!("Training: episode length (steps), mean over repeats, moving average of {w}"),
         "training episode",
@@ -274,7 +295,7 @@ pub(crate) fn write_train(
         &r0.first_test,
         r0.test_metric.first().copied().unwrap_or(f64::NAN),
     ));
-    plot::behaviour(&dir.join("behaviour"), &panels, &plotted(spec), metric)?;
+    plot::behaviour(out, &dir.join("behaviour"), &panels, &plotted(spec), metric)?;
     // Box plot of the test metric.
     let mut groups = vec![(
         "Q-learning".to_string(),
@@ -293,12 +314,13 @@ pub(crate) fn write_train(
         groups.push(("baseline".into(), b.clone()));
     }
     plot::boxplot(
+        out,
         &dir.join(format!("test_{metric}_boxplot")),
         &format!("Test episodes: {metric}"),
         &episodes_ylabel(spec),
         &groups,
     )?;
-    output::write_json(&dir.join("summary.json"), summary)
+    output::write_json(out, &dir.join("summary.json"), summary)
 }
 
 use crate::stats::moving_average;

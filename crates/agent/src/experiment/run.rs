@@ -2,12 +2,11 @@
 //! [`RunDir`] (fingerprint, lock, partial results), through which every
 //! finished episode is kept for a resume.
 
-use run_dir::{Fingerprint, Journal, Mode, RunDir, TOOL};
+use run_dir::{Fingerprint, Journal, Loaded, Mode, RunDir, TOOL};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 use crate::error::AgentError;
-use crate::output;
 
 use super::{ConfigFile, RunContext};
 
@@ -37,11 +36,21 @@ impl<'a> Run<'a> {
             config: text.clone(),
         };
         let dir = RunDir::open(out, &fingerprint, ctx.mode)?;
-        output::write_atomic(&out.join("config.toml"), text.as_bytes())?;
-        Ok(Run {
+        dir.write(&out.join("config.toml"), text.as_bytes())?;
+        let run = Run {
             ctx,
             dir: Some(dir),
-        })
+        };
+        for note in run.dir.iter().flat_map(|d| d.notes()) {
+            run.note(note);
+        }
+        Ok(run)
+    }
+
+    /// The run directory, through which every output is written (none
+    /// without an output directory).
+    pub fn dir(&self) -> Option<&RunDir> {
+        self.dir.as_ref()
     }
 
     /// Whether finished parts found in the directory are reused.
@@ -58,6 +67,12 @@ impl<'a> Run<'a> {
             None => Ok(None),
             Some(d) => {
                 let j = d.journal(name, self.resuming())?;
+                if j.rejected() > 0 {
+                    self.note(&format!(
+                        "{name}: {} episode(s) changed since they were written, recomputed",
+                        j.rejected()
+                    ));
+                }
                 if j.reused() > 0 {
                     self.note(&format!(
                         "{name}: {} finished episode(s) of the interrupted run reused",
@@ -72,7 +87,17 @@ impl<'a> Run<'a> {
     /// The partial result `name` of this very run, when resuming.
     pub fn load<T: DeserializeOwned>(&self, name: &str) -> Result<Option<T>, AgentError> {
         match &self.dir {
-            Some(d) if self.resuming() => Ok(d.load_partial(name)?),
+            Some(d) if self.resuming() => match d.load_partial(name)? {
+                Loaded::Ours(v) => Ok(Some(v)),
+                Loaded::Missing => Ok(None),
+                Loaded::NotOurs(why) => {
+                    self.note(&format!(
+                        "{}/{name} {why}: not reused, recomputed",
+                        run_dir::PARTIAL_DIR
+                    ));
+                    Ok(None)
+                }
+            },
             _ => Ok(None),
         }
     }

@@ -263,9 +263,9 @@ fn sweep_core(
         episodes: records.len(),
         wall_time_s: t0.elapsed().as_secs_f64(),
     };
-    if let Some(dir) = ctx.out_dir {
+    if let Some(out) = run.dir() {
         artifacts::write_sweep(
-            dir, spec, &summary, phase, actions, &records, &grid, &eval_eps, &trajs,
+            out, spec, &summary, phase, actions, &records, &grid, &eval_eps, &trajs,
         )?;
     }
     Ok(summary)

@@ -109,10 +109,21 @@ fn episodes_csv_is_bit_identical_for_one_and_two_threads() {
     assert_ne!(s3.test, s1.test);
 }
 
-/// A partial result's stored value (beside the run's digest).
+/// Edit a partial result's stored value and re-hash it as tclrl would (an
+/// edit without the new hash is not reused, see the run-dir crate), so a
+/// test can tell a reused result from a recomputed one.
 fn tamper(path: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    use sha2::{Digest, Sha256};
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
     edit(&mut v["value"]);
+    let value = serde_json::to_string(&v["value"]).unwrap();
+    let digest = v["fingerprint"].as_str().unwrap().to_string();
+    let hash = Sha256::digest(format!("{digest}\n{value}\n"));
+    v["sha256"] = hash
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect::<String>()
+        .into();
     std::fs::write(path, serde_json::to_vec(&v).unwrap()).unwrap();
 }
 

@@ -688,8 +688,8 @@ fn train_core(
         episodes: reference.records.len() + repeats.iter().map(|r| r.records.len()).sum::<usize>(),
         wall_time_s: t0.elapsed().as_secs_f64(),
     };
-    if let Some(dir) = ctx.out_dir {
-        artifacts::write_train(dir, spec, &summary, &reference, &repeats, &curves)?;
+    if let Some(out) = run.dir() {
+        artifacts::write_train(out, spec, &summary, &reference, &repeats, &curves)?;
     }
     Ok(summary)
 }

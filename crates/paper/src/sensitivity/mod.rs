@@ -501,7 +501,11 @@ pub fn sensitivity(
     summary.total_wall_time_s = t0.elapsed().as_secs_f64();
     let markdown = report::render(&summary, &figures);
     output::write_atomic(&summary.report, markdown.as_bytes())?;
-    output::write_json(&opts.out_dir.join("sensitivity.json"), &summary)?;
+    output::write_json(
+        &output::Files,
+        &opts.out_dir.join("sensitivity.json"),
+        &summary,
+    )?;
     check_sensitivity_report(&markdown).map_err(|problems| PaperError::ReportCheck {
         path: summary.report.display().to_string(),
         problems,

@@ -113,6 +113,7 @@ pub(super) fn draw_figures(out: &Path, s: &SensitivitySummary) -> Result<[String
                 .map(|(_, v)| line(v)),
         );
         plot::lines(
+            &agent::output::Files,
             &out.join(stem),
             &format!("Table 2 (stochastic, RPL 1.2, 1 s): median MSE vs k, {what}"),
             "k",
