@@ -19,6 +19,7 @@
 //! in exmex's `{...}` variable syntax before parsing); anything else in
 //! braces: `{der(theta)}`.
 
+use std::borrow::Cow;
 use std::str::FromStr;
 use std::sync::LazyLock;
 
@@ -262,6 +263,27 @@ impl MakeOperators<Sym> for SymOps {
     }
 }
 
+impl Sym {
+    /// Levels of operations, counted without recursion (the tree may be
+    /// deeper than the stack allows to recurse).
+    fn depth(&self) -> usize {
+        let mut deepest = 0;
+        let mut stack = vec![(self, 0usize)];
+        while let Some((s, d)) = stack.pop() {
+            deepest = deepest.max(d);
+            match s {
+                Sym::Bin(_, ab) => {
+                    stack.push((&ab.0, d + 1));
+                    stack.push((&ab.1, d + 1));
+                }
+                Sym::Un(_, a) => stack.push((a, d + 1)),
+                Sym::Num(_) | Sym::Var(_) | Sym::Hole => {}
+            }
+        }
+        deepest
+    }
+}
+
 /// A compiled expression: a tree over buffer slots, evaluated by
 /// recursion (small trees of predictable shape: faster than a stack
 /// machine, no allocation).
@@ -353,6 +375,66 @@ fn braced(source: &str) -> String {
         .into_owned()
 }
 
+/// Longest expression accepted, in characters: far beyond any reward or
+/// condition, and short enough that the compiled tree (as deep as the
+/// expression has operators, e.g. `x+x+...+x`) is evaluated, compiled and
+/// dropped by recursion well within a worker thread's stack (tested).
+pub const MAX_EXPRESSION_LEN: usize = 10_000;
+
+/// Deepest nesting of operations accepted (`x+x+...+x` of 1,001 terms,
+/// 1,000 nested functions): compiling and evaluating the tree recurse once
+/// per level, and must stay well within a worker thread's 2 MiB stack.
+pub const MAX_EXPRESSION_DEPTH: usize = 1_000;
+
+/// `source` for messages: expressions longer than a line are cut.
+pub fn abbreviate(source: &str) -> Cow<'_, str> {
+    const SHOWN: usize = 60;
+    match source.char_indices().nth(SHOWN) {
+        None => Cow::Borrowed(source),
+        Some((i, _)) => Cow::Owned(format!(
+            "{}... ({} characters)",
+            &source[..i],
+            source.chars().count()
+        )),
+    }
+}
+
+/// What is wrong with `source` before exmex sees it: its length, and
+/// braces (exmex reads an unclosed `{x` as the name `x` and `{}` as an
+/// empty name).
+fn lexical_problem(source: &str) -> Option<String> {
+    let len = source.chars().count();
+    if len > MAX_EXPRESSION_LEN {
+        return Some(format!(
+            "it is {len} characters long; at most {MAX_EXPRESSION_LEN} are allowed"
+        ));
+    }
+    let mut open: Option<usize> = None;
+    for (i, c) in source.char_indices() {
+        match (c, open) {
+            ('{', None) => open = Some(i),
+            ('{', Some(_)) => return Some(format!("a `{{` inside a braced name, at byte {i}")),
+            ('}', None) => return Some(format!("a `}}` without its `{{`, at byte {i}")),
+            ('}', Some(j)) if j + 1 == i => {
+                return Some(format!("an empty braced name `{{}}`, at byte {j}"))
+            }
+            ('}', Some(_)) => open = None,
+            _ => {}
+        }
+    }
+    open.map(|j| format!("the `{{` at byte {j} is never closed"))
+}
+
+/// The names our operator table gives a meaning (`pi`, `sin`, `min`, ...):
+/// a `[constants]` entry of such a name would be silently ignored.
+pub fn builtin_names() -> Vec<String> {
+    <Ops as MakeOperators<f64>>::make()
+        .iter()
+        .map(|op| op.repr().to_string())
+        .filter(|r| r.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+        .collect()
+}
+
 /// Why an expression was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ExprError {
@@ -366,42 +448,52 @@ pub enum ExprError {
     },
 }
 
+/// The expression of `braced` (as `flat` parsed it) as exmex evaluates
+/// it: a tree over variable indices (the positions in [`Parsed::names`]).
+fn symbolic(braced: &str, flat: &Flat) -> Result<Sym, String> {
+    let sym = FlatEx::<Sym, SymOps>::parse(braced).map_err(|e| e.to_string())?;
+    if sym.var_names() != flat.var_names() {
+        return Err("symbolic parse named other variables".into());
+    }
+    let vars: Vec<Sym> = (0..sym.var_names().len()).map(Sym::Var).collect();
+    sym.eval(&vars).map_err(|e| e.to_string())
+}
+
 /// A parsed expression, not yet bound to slots.
 #[derive(Debug, Clone)]
 pub struct Parsed {
     source: String,
-    /// The text as given to exmex (dotted names in braces).
-    braced: String,
     flat: Flat,
+    /// The tree exmex evaluates (see [`Sym`]).
+    sym: Sym,
 }
 
 impl Parsed {
     pub fn parse(source: &str) -> Result<Parsed, ExprError> {
+        if let Some(message) = lexical_problem(source) {
+            return Err(ExprError::Parse {
+                expr: abbreviate(source).into_owned(),
+                message,
+            });
+        }
         let braced = braced(source);
-        let flat = Flat::parse(&braced).map_err(|e| ExprError::Parse {
-            expr: source.to_string(),
-            message: e.to_string(),
-        })?;
-        Ok(Parsed {
-            source: source.to_string(),
-            braced,
-            flat,
-        })
-    }
-
-    /// The expression as exmex evaluates it, as a tree over variable
-    /// indices (the positions in [`Parsed::names`]).
-    fn symbolic(&self) -> Result<Sym, ExprError> {
         let err = |message: String| ExprError::Parse {
-            expr: self.source.clone(),
+            expr: abbreviate(source).into_owned(),
             message,
         };
-        let sym = FlatEx::<Sym, SymOps>::parse(&self.braced).map_err(|e| err(e.to_string()))?;
-        if sym.var_names() != self.flat.var_names() {
-            return Err(err("symbolic parse named other variables".into()));
+        let flat = Flat::parse(&braced).map_err(|e| err(e.to_string()))?;
+        let sym = symbolic(&braced, &flat).map_err(err)?;
+        let depth = sym.depth();
+        if depth > MAX_EXPRESSION_DEPTH {
+            return Err(err(format!(
+                "it nests {depth} operations deep; at most {MAX_EXPRESSION_DEPTH} are allowed"
+            )));
         }
-        let vars: Vec<Sym> = (0..sym.var_names().len()).map(Sym::Var).collect();
-        sym.eval(&vars).map_err(|e| err(e.to_string()))
+        Ok(Parsed {
+            source: source.to_string(),
+            flat,
+            sym,
+        })
     }
 
     /// The names the expression reads (sorted, each once).
@@ -428,11 +520,15 @@ impl Parsed {
             })?;
             slots.push(s);
         }
-        let tree = compile(&self.symbolic()?, &slots).map_err(|message| ExprError::Parse {
+        let tree = compile(&self.sym, &slots).map_err(|message| ExprError::Parse {
             expr: self.source.clone(),
             message,
         })?;
-        Ok(Expression { tree, parsed: self })
+        Ok(Expression {
+            tree,
+            slots,
+            parsed: self,
+        })
     }
 }
 
@@ -444,6 +540,8 @@ impl Parsed {
 pub struct Expression {
     parsed: Parsed,
     tree: Node,
+    /// The buffer slot of each of `parsed.names()`, for messages.
+    slots: Vec<usize>,
 }
 
 impl Expression {
@@ -464,9 +562,28 @@ impl Expression {
         self.parsed.source()
     }
 
+    /// The names the expression reads and their values in `values`, as
+    /// `a = 1, b = 2` (for messages about a value it computed).
+    pub fn reads(&self, values: &[f64]) -> String {
+        self.parsed
+            .flat
+            .var_names()
+            .iter()
+            .zip(&self.slots)
+            .map(|(n, &s)| match values.get(s) {
+                Some(v) => format!("{n} = {v}"),
+                None => format!("{n} = ?"),
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     /// Move the slots (used once while laying out the buffer).
     pub(crate) fn remap_slots(&mut self, f: impl Fn(usize) -> usize) {
         self.tree.for_each_slot(&mut |s| *s = f(*s));
+        for s in &mut self.slots {
+            *s = f(*s);
+        }
     }
 }
 
@@ -563,6 +680,89 @@ mod tests {
             eval_constant("85*deg", &c).unwrap(),
             85.0 * (std::f64::consts::PI / 180.0)
         );
+    }
+
+    #[test]
+    fn expressions_at_the_length_limit_compile_evaluate_and_drop_on_a_small_stack() {
+        // The deepest trees the limit allows, on a worker thread's default
+        // 2 MiB stack: a left-leaning sum, nested parentheses, nested
+        // functions and unary minus.
+        let n = MAX_EXPRESSION_LEN;
+        let d = MAX_EXPRESSION_DEPTH;
+        let sum = |k: usize| vec!["x"; k].join("+");
+        let parens = format!("{}x{}", "(".repeat(n / 2 - 1), ")".repeat(n / 2 - 1));
+        let abs = |k: usize| format!("{}x{}", "abs(".repeat(k), ")".repeat(k));
+        let negs = |k: usize| format!("{}x", "-".repeat(k));
+        // at the depth limit, beyond it, and as long as allowed
+        let shapes = [
+            sum(d + 1),
+            abs(d),
+            negs(d),
+            sum(n / 2),
+            parens,
+            abs(n / 5 - 1),
+            negs(n - 1),
+        ];
+        assert!(Parsed::parse(&sum(d + 1)).is_ok());
+        assert!(Parsed::parse(&sum(d + 2)).is_err());
+        assert!(Parsed::parse(&negs(d)).is_ok());
+        assert!(Parsed::parse(&negs(d + 1)).is_err());
+        std::thread::Builder::new()
+            .stack_size(2 << 20)
+            .spawn(move || {
+                for text in &shapes {
+                    assert!(text.chars().count() <= MAX_EXPRESSION_LEN);
+                    match Parsed::parse(text) {
+                        Ok(p) => {
+                            let mut e = p.bind(|_| Ok(0)).unwrap();
+                            assert!(e.eval(&[1.0]).is_finite());
+                        }
+                        Err(e) => assert!(
+                            e.to_string().contains("operations deep; at most 1000"),
+                            "{}: {e}",
+                            abbreviate(text)
+                        ),
+                    }
+                }
+            })
+            .unwrap()
+            .join()
+            .unwrap();
+        let long = vec!["x"; 200_000].join("+");
+        let e = Parsed::parse(&long).unwrap_err().to_string();
+        assert!(e.contains("399999 characters long; at most 10000"), "{e}");
+        assert!(e.len() < 300, "the message repeats the expression: {e}");
+    }
+
+    #[test]
+    fn unbalanced_or_empty_braces_do_not_parse() {
+        for bad in ["{x", "x}", "{x + {y}}", "{}", "a + {b"] {
+            assert!(
+                matches!(Parsed::parse(bad), Err(ExprError::Parse { .. })),
+                "{bad} parsed"
+            );
+        }
+        assert_eq!(Parsed::parse("{der(x)} + 1").unwrap().names(), ["der(x)"]);
+    }
+
+    #[test]
+    fn builtins_are_the_named_operators_and_constants() {
+        let b = builtin_names();
+        for name in ["pi", "sin", "log", "min", "atan2", "signum"] {
+            assert!(b.iter().any(|n| n == name), "{name} missing from {b:?}");
+        }
+        assert!(!b.iter().any(|n| n == "+" || n == "&&"), "{b:?}");
+    }
+
+    #[test]
+    fn an_expression_reports_the_values_it_read() {
+        let mut e = Parsed::parse("log(b - a)")
+            .unwrap()
+            .bind(|n| Ok(if n == "a" { 2 } else { 0 }))
+            .unwrap();
+        let values = [1.0, 0.0, 3.0];
+        assert!(e.eval(&values).is_nan());
+        assert_eq!(e.reads(&values), "a = 3, b = 1");
     }
 
     /// Random expression texts over `x`, `y`, `z`, with and without
