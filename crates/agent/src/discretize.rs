@@ -10,7 +10,19 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::AgentError;
+use crate::spec::MAX_BINS;
 use crate::stats::quantile_sorted;
+
+/// Refuse a bin count beyond [`MAX_BINS`] before its edges are allocated.
+fn bounded(what: &str, n: f64) -> Result<(), AgentError> {
+    if n <= MAX_BINS as f64 {
+        Ok(())
+    } else {
+        Err(AgentError::Discretizer(format!(
+            "{what} would make {n} bins; at most {MAX_BINS} per observation"
+        )))
+    }
+}
 
 /// A map from a real value to one of `n_bins()` bins.
 pub trait Discretizer: Send + Sync + std::fmt::Debug {
@@ -89,6 +101,7 @@ impl EqualWidthBins {
                 self.n, self.lo, self.hi
             )));
         }
+        bounded("equal-width binning", self.n as f64)?;
         let w = (self.hi - self.lo) / self.n as f64;
         EdgeBins::new((1..self.n).map(|i| self.lo + i as f64 * w).collect())
     }
@@ -135,8 +148,14 @@ impl FreedmanDiaconisBins {
         let h = Self::width(data)?;
         let s = sorted_finite(data, "Freedman-Diaconis binning")?;
         let (lo, hi) = (s[0], s[s.len() - 1]);
-        let n = ((hi - lo) / h).ceil().max(1.0) as usize;
-        EqualWidthBins { lo, hi, n }.build()
+        let n = ((hi - lo) / h).ceil().max(1.0);
+        bounded("Freedman-Diaconis binning of this data", n)?;
+        EqualWidthBins {
+            lo,
+            hi,
+            n: n as usize,
+        }
+        .build()
     }
 }
 
@@ -162,6 +181,7 @@ impl QuantileBins {
                 self.q
             )));
         }
+        bounded("quantile binning", (1.0 / self.q - 1e-9).floor() + 1.0)?;
         let s = sorted_finite(data, "quantile binning")?;
         let m = (1.0 / self.q - 1e-9).floor() as usize; // quantiles q..m q < 1
         let mut edges: Vec<f64> = (1..=m)
@@ -198,6 +218,7 @@ impl ReferenceEdgeBins {
                 self.n, reference
             )));
         }
+        bounded("reference-edge binning", self.n as f64)?;
         let s = sorted_finite(data, "reference-edge binning")?;
         let (lo, hi) = (s[0], s[s.len() - 1]);
         let w = (hi - lo) / self.n as f64;
@@ -312,6 +333,18 @@ impl StateEncoder {
                     d.name
                 )));
             }
+        }
+        // Every state index must fit: `state` and `describe` then never overflow.
+        if digits
+            .iter()
+            .try_fold(1usize, |n, d| n.checked_mul(d.radix))
+            .is_none()
+        {
+            let radices: Vec<String> = digits.iter().map(|d| d.radix.to_string()).collect();
+            return Err(AgentError::TooLarge(format!(
+                "the observations make {} states: too many to count",
+                radices.join(" x ")
+            )));
         }
         Ok(StateEncoder { digits })
     }

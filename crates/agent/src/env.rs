@@ -100,6 +100,8 @@ pub struct Compiled {
     reward: Expression,
     done: Option<Expression>,
     metric: Expression,
+    /// The key the metric expression comes from (the reward by default).
+    metric_key: &'static str,
     /// Buffer slot of every observation.
     pub obs_slots: Vec<usize>,
     columns: Vec<String>,
@@ -155,6 +157,21 @@ impl Compiled {
     pub fn new(spec: &EnvSpec, sim: &dyn Simulator) -> Result<Compiled, AgentError> {
         let table = sim.variables();
         let caps = sim.capabilities();
+        let problems = crate::check::check_spec(spec);
+        if !problems.is_empty() {
+            let list: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
+            return Err(cfg_err(list.join("; ")));
+        }
+        if let Some((name, id)) = spec
+            .constants
+            .keys()
+            .find_map(|k| table.find(k).map(|id| (k, id)))
+        {
+            return Err(cfg_err(format!(
+                "constants.{name}: the model has a variable `{}`: a constant of that name would hide it in expressions; give the constant another name",
+                table.name(id)
+            )));
+        }
         let steps = spec
             .steps()
             .ok_or_else(|| cfg_err("time: give `steps` or `stop`".into()))?;
@@ -372,6 +389,11 @@ impl Compiled {
             reward,
             done,
             metric,
+            metric_key: if ep.metric.is_some() {
+                "episode.metric"
+            } else {
+                "episode.reward (the metric by default)"
+            },
             obs_slots,
             columns,
         })
@@ -634,8 +656,7 @@ impl<S: Simulator> Env<S> {
         self.trajectory.data.clear();
         self.metric_samples.clear();
         self.observe()?;
-        self.record();
-        Ok(())
+        self.record()
     }
 
     /// Read every needed variable into the buffer; NaN or infinite values
@@ -657,13 +678,36 @@ impl<S: Simulator> Env<S> {
         Ok(())
     }
 
+    /// The error for expression `e` (of environment-file key `key`)
+    /// having computed the non-finite `value` on the current buffer.
+    #[cold]
+    fn non_finite(&self, key: &str, e: &Expression, value: f64) -> AgentError {
+        let reads = e.reads(&self.buf);
+        AgentError::NonFinite {
+            key: key.to_string(),
+            expr: crate::expr::abbreviate(e.source()).into_owned(),
+            value,
+            step: self.steps,
+            time: self.buf[TIME_SLOT],
+            reads: if reads.is_empty() {
+                "no variable".into()
+            } else {
+                reads
+            },
+        }
+    }
+
     #[inline]
-    fn record(&mut self) {
+    fn record(&mut self) -> Result<(), AgentError> {
         let m = self.c.metric.eval(&self.buf);
+        if !m.is_finite() {
+            return Err(self.non_finite(self.c.metric_key, &self.c.metric, m));
+        }
         self.metric_samples.push(m);
         let n = self.c.read_ids.len();
         self.trajectory.data.extend_from_slice(&self.buf[..1 + n]);
         self.trajectory.data.extend_from_slice(&self.last_action);
+        Ok(())
     }
 
     /// Apply action `a` (an index into the action space) for one step.
@@ -708,7 +752,7 @@ impl<S: Simulator> Env<S> {
             self.count_step()?;
         }
         self.steps += 1;
-        self.record();
+        self.record()?;
         let model_ended = outcome == StepOutcome::Terminated;
         let ends = match self.c.spec.episode.done_ends {
             DoneEnds::Always => true,
@@ -718,14 +762,24 @@ impl<S: Simulator> Env<S> {
         // `done` only matters when it can end the episode or set a reward
         // someone reads.
         let done = match &mut self.c.done {
-            Some(d) if ends || self.rewards => d.holds(&self.buf),
-            _ => false,
+            Some(d) if ends || self.rewards => d.eval(&self.buf),
+            _ => 0.0,
         };
+        if let (false, Some(d)) = (done.is_finite(), &self.c.done) {
+            return Err(self.non_finite("episode.done", d, done));
+        }
+        let done = done != 0.0;
         let terminated = model_ended || (done && ends);
         let reward = match self.c.spec.episode.reward_on_done {
             Some(r) if done || model_ended => r,
             _ if !self.rewards => f64::NAN,
-            _ => self.c.reward.eval(&self.buf),
+            _ => {
+                let r = self.c.reward.eval(&self.buf);
+                if !r.is_finite() {
+                    return Err(self.non_finite("episode.reward", &self.c.reward, r));
+                }
+                r
+            }
         };
         let truncated = !terminated && self.steps >= self.n_steps;
         self.done = terminated || truncated;
@@ -845,6 +899,69 @@ mod tests {
         env.reset(0).unwrap();
         let r = env.step(0).unwrap();
         assert!(!r.terminated && r.reward == -100.0);
+    }
+
+    #[test]
+    fn a_non_finite_reward_done_or_metric_is_an_error_naming_the_expression_step_and_values() {
+        // P_total of the toy model is 0 at the start, then moves toward P_ref.
+        let s = |extra: &str| {
+            let mut s = spec(extra);
+            s.episode.reward = "log(P_total - 1000)".into();
+            s
+        };
+        let mut env = Env::from_spec(ToySim::default(), &s("")).unwrap();
+        env.reset(0).unwrap();
+        let e = env.step(0).unwrap_err().to_string();
+        assert!(
+            e.contains("episode.reward `log(P_total - 1000)` is NaN at step 1")
+                && e.contains("(t = ")
+                && e.contains("it read P_total = "),
+            "{e}"
+        );
+        // rewards off (constant actions): nothing computed, nothing refused
+        env.set_rewards(false);
+        env.reset(0).unwrap();
+        assert!(env.step(0).unwrap().reward.is_nan());
+        let done = s("done = \"log(P_total - 2000)\"");
+        let mut env = Env::from_spec(ToySim::default(), &done).unwrap();
+        env.reset(0).unwrap();
+        let e = env.step(0).unwrap_err().to_string();
+        assert!(
+            e.contains("episode.done `log(P_total - 2000)` is NaN at step 1"),
+            "{e}"
+        );
+        let mut m = spec("");
+        m.episode.metric = Some("sqrt(P_total - 1000)".into());
+        let mut env = Env::from_spec(ToySim::default(), &m).unwrap();
+        let e = env.reset(0).unwrap_err().to_string();
+        assert!(
+            e.contains("episode.metric `sqrt(P_total - 1000)` is NaN at step 0"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_spec_the_checks_refuse_is_never_compiled() {
+        let edits: [fn(&mut EnvSpec); 5] = [
+            |s: &mut EnvSpec| s.episode.metric_name = "../x".into(),
+            |s: &mut EnvSpec| s.action[0].values[0] = f64::NAN,
+            |s: &mut EnvSpec| s.episode.reward_on_done = Some(f64::INFINITY),
+            |s: &mut EnvSpec| {
+                s.constants.insert("P_total".into(), 1.0);
+            },
+            |s: &mut EnvSpec| {
+                s.randomize
+                    .insert("tcl*.u".into(), Distribution::Choice(Vec::new()));
+            },
+        ];
+        for edit in edits {
+            let mut s = spec("");
+            edit(&mut s);
+            let e = Env::from_spec(ToySim::default(), &s)
+                .err()
+                .expect("refused");
+            assert!(matches!(e, AgentError::InvalidConfig(_)), "{e}");
+        }
     }
 
     #[test]

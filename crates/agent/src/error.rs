@@ -9,6 +9,21 @@ pub enum AgentError {
     /// a NaN output, ...).
     #[error("simulator: {0}")]
     Simulator(#[from] SimError),
+    /// A reward, termination or metric expression computed NaN or an
+    /// infinity: the run stops rather than learn from it or record it.
+    #[error(
+        "{key} `{expr}` is {value} at step {step} of the episode (t = {time}; it read {reads})"
+    )]
+    NonFinite {
+        /// The environment file's key, e.g. `episode.reward`.
+        key: String,
+        expr: String,
+        value: f64,
+        step: usize,
+        time: f64,
+        /// The values of the variables it read (`x = 1, y = 0`).
+        reads: String,
+    },
     /// A configuration value is out of range or inconsistent.
     #[error("invalid configuration: {0}")]
     InvalidConfig(String),

@@ -73,6 +73,7 @@ pub mod error;
 pub mod experiment;
 pub mod expr;
 pub mod feeder;
+pub mod file_name;
 #[cfg(test)]
 pub(crate) mod mock;
 pub mod output;
@@ -92,7 +93,8 @@ pub use experiment::{
     feeder_size, paper_constant_ks, run_baseline, run_baseline_env, run_sweep, run_sweep_env,
     run_train, run_train_env, BaselineConfig, CompetingConfig, CompetingSummary, HistorySource,
     KStats, NoProgress, Progress, RepeatSummary, RunContext, SimulatorFactory, SweepConfig,
-    SweepSummary, TrainConfig, TrainSummary,
+    SweepSummary, TrainConfig, TrainSummary, ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES,
+    QTABLE_ENTRY_BYTES,
 };
 pub use feeder::{
     EnvConfig, InitMode, InitialSwitches, InitialTemperatures, RplProfile, Termination, PAPER_TCLS,

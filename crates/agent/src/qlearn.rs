@@ -89,16 +89,26 @@ pub struct QLearner {
 }
 
 impl QLearner {
-    pub fn new(n_states: usize, n_actions: usize, cfg: QLearnerConfig) -> Self {
-        assert!(n_states > 0 && n_actions > 0, "empty Q table");
-        QLearner {
+    /// A zero-visit table of `n_states x n_actions` entries; an empty table
+    /// or one whose entry count overflows is an error (the experiments
+    /// refuse absurd tables earlier, with their size: `experiment::size`).
+    pub fn new(n_states: usize, n_actions: usize, cfg: QLearnerConfig) -> Result<Self, AgentError> {
+        let entries = n_states
+            .checked_mul(n_actions)
+            .filter(|&n| n > 0 && n <= isize::MAX as usize / 8)
+            .ok_or_else(|| {
+                AgentError::TooLarge(format!(
+                    "a Q table of {n_states} states x {n_actions} actions cannot be allocated"
+                ))
+            })?;
+        Ok(QLearner {
             n_states,
             n_actions,
-            q: vec![cfg.initial_q; n_states * n_actions],
+            q: vec![cfg.initial_q; entries],
             epsilon: cfg.exploration_rate,
             cfg,
-            visits: vec![0; n_states * n_actions],
-        }
+            visits: vec![0; entries],
+        })
     }
 
     pub fn n_states(&self) -> usize {
@@ -133,13 +143,18 @@ impl QLearner {
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
-    /// Greedy action; ties (e.g. unvisited zero rows) broken uniformly at random.
+    /// Greedy action; ties (e.g. unvisited zero rows) broken uniformly at
+    /// random. A row without a comparable value (only NaN, which the
+    /// environment never lets a reward become) is one tie of all actions.
     pub fn act_greedy<R: Rng + ?Sized>(&self, state: usize, rng: &mut R) -> usize {
         let row = self.row(state);
         let best = self.max_q(state);
         let n_best = row.iter().filter(|&&q| q == best).count();
         if n_best == 1 {
             return row.iter().position(|&q| q == best).unwrap_or(0);
+        }
+        if n_best == 0 {
+            return rng.gen_range(0..self.n_actions);
         }
         let pick = rng.gen_range(0..n_best);
         row.iter()
@@ -197,7 +212,7 @@ mod tests {
     #[test]
     fn update_arithmetic_on_two_state_example() {
         // Two states, two actions, alpha 0.5, gamma 0.6.
-        let mut q = QLearner::new(2, 2, QLearnerConfig::default());
+        let mut q = QLearner::new(2, 2, QLearnerConfig::default()).unwrap();
         // s0 --a1--> s1 with r = -10: Q(0,1) = 0 + 0.5 (-10 + 0.6 * 0 - 0) = -5.
         q.learn(0, 1, -10.0, 1, false);
         assert_eq!(q.row(0), &[0.0, -5.0]);
@@ -222,7 +237,7 @@ mod tests {
 
     #[test]
     fn exploration_decays_geometrically_per_learning_step() {
-        let mut q = QLearner::new(1, 5, QLearnerConfig::default());
+        let mut q = QLearner::new(1, 5, QLearnerConfig::default()).unwrap();
         assert_eq!(q.epsilon(), 0.5);
         for i in 1..=10 {
             q.learn(0, 0, -1.0, 0, false);
@@ -236,7 +251,7 @@ mod tests {
             exploration_rate: 1.0,
             ..QLearnerConfig::default()
         };
-        let mut q = QLearner::new(1, 5, cfg);
+        let mut q = QLearner::new(1, 5, cfg).unwrap();
         q.learn(0, 0, 1.0, 0, true); // make action 0 the unique greedy one
         q.epsilon = 1.0;
         let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -248,8 +263,21 @@ mod tests {
     }
 
     #[test]
+    fn a_row_of_nan_never_panics_and_tables_that_cannot_exist_are_errors() {
+        let mut q = QLearner::new(1, 3, QLearnerConfig::default()).unwrap();
+        q.q.iter_mut().for_each(|x| *x = f64::NAN);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        assert!(q.act_greedy(0, &mut rng) < 3);
+        assert!(q.act(0, &mut rng) < 3);
+        for (s, a) in [(0, 3), (3, 0), (usize::MAX, 2), (1 << 62, 1 << 3)] {
+            let e = QLearner::new(s, a, QLearnerConfig::default()).unwrap_err();
+            assert!(e.to_string().contains("cannot be allocated"), "{e}");
+        }
+    }
+
+    #[test]
     fn greedy_breaks_ties_at_random_and_prefers_the_max() {
-        let mut q = QLearner::new(1, 3, QLearnerConfig::default());
+        let mut q = QLearner::new(1, 3, QLearnerConfig::default()).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let mut seen = [0usize; 3];
         for _ in 0..3000 {

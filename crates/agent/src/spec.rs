@@ -5,8 +5,10 @@
 //! `tclrl env template` prints a commented example.
 
 use std::collections::BTreeMap;
+use std::fmt;
 use std::path::PathBuf;
 
+use serde::de::{self, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use simulator::ResetStrategy;
 
@@ -84,12 +86,59 @@ pub struct TimeSpec {
 
 /// A parameter value: a number, a Boolean, or a constant expression
 /// (`"85*pi/180"`, may use `[constants]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum ParamValue {
     Number(f64),
     Bool(bool),
     Expression(String),
+}
+
+/// By hand rather than `untagged`, whose error names no type ("data did
+/// not match any variant of untagged enum").
+impl<'de> Deserialize<'de> for ParamValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = ParamValue;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str(
+                    "a number, a Boolean or a constant expression in a string (\"85 * deg\")",
+                )
+            }
+            fn visit_f64<E: de::Error>(self, x: f64) -> Result<ParamValue, E> {
+                Ok(ParamValue::Number(x))
+            }
+            fn visit_i64<E: de::Error>(self, x: i64) -> Result<ParamValue, E> {
+                Ok(ParamValue::Number(x as f64))
+            }
+            fn visit_u64<E: de::Error>(self, x: u64) -> Result<ParamValue, E> {
+                Ok(ParamValue::Number(x as f64))
+            }
+            fn visit_bool<E: de::Error>(self, b: bool) -> Result<ParamValue, E> {
+                Ok(ParamValue::Bool(b))
+            }
+            fn visit_str<E: de::Error>(self, e: &str) -> Result<ParamValue, E> {
+                Ok(ParamValue::Expression(e.to_string()))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// A list of numbers, with a message that says so.
+fn numbers<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    struct V;
+    impl<'de> Visitor<'de> for V {
+        type Value = Vec<f64>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("a list of numbers, e.g. [-15.0, 15.0]")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Vec<f64>, A::Error> {
+            Vec::<f64>::deserialize(de::value::SeqAccessDeserializer::new(seq))
+        }
+    }
+    d.deserialize_any(V)
 }
 
 /// A value drawn at every reset from the episode seed.
@@ -111,6 +160,7 @@ pub enum Distribution {
 pub struct ActionSpec {
     /// An input or a tunable parameter of the model.
     pub variable: String,
+    #[serde(deserialize_with = "numbers")]
     pub values: Vec<f64>,
     /// Label in outputs (column of constant-action episodes, Q-table
     /// headers); default: the variable's name.
@@ -137,12 +187,34 @@ pub enum BinSpec {
     ReferenceEdge { n: usize, reference: String },
 }
 
+/// Most bins (or levels) of one observation: a state digit beyond that is
+/// a typo, not a tabular agent.
+pub const MAX_BINS: usize = 1_000_000;
+
+/// Most discrete actions (the product of the action variables' value
+/// counts): each is a column of the Q table and a candidate of sweeps.
+pub const MAX_ACTIONS: usize = 1_000_000;
+
 impl BinSpec {
     pub fn needs_history(&self) -> bool {
         matches!(
             self,
             BinSpec::FreedmanDiaconis | BinSpec::Quantile { .. } | BinSpec::ReferenceEdge { .. }
         )
+    }
+
+    /// The most bins this strategy can make; `None` when only the data
+    /// tells (Freedman-Diaconis).
+    pub fn max_bins(&self) -> Option<u64> {
+        match self {
+            BinSpec::EqualWidth { n, .. } | BinSpec::ReferenceEdge { n, .. } => Some(*n as u64),
+            BinSpec::Edges { edges } => Some(edges.len() as u64 + 1),
+            BinSpec::FreedmanDiaconis => None,
+            // NaN and q <= 0 saturate (q is checked on its own).
+            BinSpec::Quantile { q } => {
+                Some(((1.0 / q - 1e-9).floor().max(0.0) as u64).saturating_add(1))
+            }
+        }
     }
 }
 
@@ -225,11 +297,38 @@ fn default_metric_name() -> String {
 
 /// A constant action: one value (one action variable) or one per action
 /// variable.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum ActionValue {
     Scalar(f64),
     Vector(Vec<f64>),
+}
+
+/// By hand rather than `untagged` (see [`ParamValue`]).
+impl<'de> Deserialize<'de> for ActionValue {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = ActionValue;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number or a list of numbers (one per action variable)")
+            }
+            fn visit_f64<E: de::Error>(self, x: f64) -> Result<ActionValue, E> {
+                Ok(ActionValue::Scalar(x))
+            }
+            fn visit_i64<E: de::Error>(self, x: i64) -> Result<ActionValue, E> {
+                Ok(ActionValue::Scalar(x as f64))
+            }
+            fn visit_u64<E: de::Error>(self, x: u64) -> Result<ActionValue, E> {
+                Ok(ActionValue::Scalar(x as f64))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<ActionValue, A::Error> {
+                Vec::<f64>::deserialize(de::value::SeqAccessDeserializer::new(seq))
+                    .map(ActionValue::Vector)
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 impl ActionValue {
@@ -412,17 +511,24 @@ pub struct EnvSpec {
     pub baseline: BaselineSpec,
 }
 
+/// One `[action]` table or a list of `[[action]]` tables; by hand rather
+/// than `untagged`, so that an error inside a table (a mistyped `values`)
+/// is reported as itself.
 fn one_or_many<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<ActionSpec>, D::Error> {
-    #[derive(Deserialize)]
-    #[serde(untagged)]
-    enum OneOrMany {
-        One(ActionSpec),
-        Many(Vec<ActionSpec>),
+    struct V;
+    impl<'de> Visitor<'de> for V {
+        type Value = Vec<ActionSpec>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("an [action] table or a list of [[action]] tables")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Vec<ActionSpec>, A::Error> {
+            ActionSpec::deserialize(de::value::MapAccessDeserializer::new(map)).map(|a| vec![a])
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Vec<ActionSpec>, A::Error> {
+            Vec::<ActionSpec>::deserialize(de::value::SeqAccessDeserializer::new(seq))
+        }
     }
-    Ok(match OneOrMany::deserialize(d)? {
-        OneOrMany::One(a) => vec![a],
-        OneOrMany::Many(v) => v,
-    })
+    d.deserialize_any(V)
 }
 
 impl EnvSpec {
@@ -453,9 +559,35 @@ impl EnvSpec {
         }
     }
 
-    /// Number of discrete actions (product of the value counts).
+    /// Number of discrete actions (product of the value counts; at most
+    /// [`MAX_ACTIONS`] in a checked file).
     pub fn n_actions(&self) -> usize {
         self.action.iter().map(|a| a.values.len()).product()
+    }
+
+    /// [`EnvSpec::n_actions`], `None` when the product overflows.
+    pub fn n_actions_checked(&self) -> Option<u64> {
+        self.action
+            .iter()
+            .try_fold(1u64, |n, a| n.checked_mul(a.values.len() as u64))
+    }
+
+    /// Rows of the Q table as far as the file tells: the product of every
+    /// observation's levels or bins (data-driven bins at their most, the
+    /// larger of `bins` and `history_bins`; Freedman-Diaconis bins, known
+    /// only from the data, count 1). `None` when the product overflows.
+    pub fn known_states(&self) -> Option<u64> {
+        self.observation.iter().try_fold(1u64, |n, o| {
+            let digit = match (&o.levels, &o.bins) {
+                (Some(l), _) => l.len() as u64,
+                (None, Some(b)) => {
+                    let of = |b: &BinSpec| b.max_bins().unwrap_or(1);
+                    of(b).max(o.history_bins.as_ref().map_or(1, of))
+                }
+                (None, None) => 1,
+            };
+            n.checked_mul(digit.max(1))
+        })
     }
 
     /// The values of action `a` (one per action variable; the first
@@ -530,5 +662,95 @@ mod tests {
         assert_eq!(s.action_values(4), [2.0, 20.0]);
         assert_eq!(s.steps(), Some(10));
         assert!(EnvSpec::from_toml(&many.replace("reward", "rewrd")).is_err());
+    }
+
+    #[test]
+    fn mistyped_values_say_what_was_expected() {
+        let base = r#"
+            [time]
+            step = 1.0
+            steps = 10
+            [parameters]
+            m = 1.0
+            [action]
+            variable = "f"
+            values = [-15.0, 15.0]
+            [sweep]
+            values = [1.0, [2.0]]
+            [episode]
+            reward = "1"
+        "#;
+        let s = EnvSpec::from_toml(base).unwrap();
+        assert_eq!(
+            s.sweep.values,
+            [ActionValue::Scalar(1.0), ActionValue::Vector(vec![2.0])]
+        );
+        for (from, to, want) in [
+            (
+                "values = [-15.0, 15.0]",
+                "values = \"x\"",
+                "a list of numbers",
+            ),
+            (
+                "values = [-15.0, 15.0]",
+                "values = [\"x\"]",
+                "invalid type: string",
+            ),
+            (
+                "values = [1.0, [2.0]]",
+                "values = [\"a\"]",
+                "a number or a list of numbers",
+            ),
+            (
+                "m = 1.0",
+                "m = [1.0]",
+                "a number, a Boolean or a constant expression",
+            ),
+            ("variable = \"f\"", "variable = 1", "invalid type: integer"),
+        ] {
+            let e = EnvSpec::from_toml(&base.replace(from, to))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want) && !e.contains("untagged"), "{to}: {e}");
+        }
+    }
+
+    #[test]
+    fn tables_and_action_spaces_are_counted_without_overflow() {
+        let mut s = EnvSpec::from_toml(
+            r#"
+            [time]
+            step = 1.0
+            steps = 10
+            [action]
+            variable = "f"
+            values = [-15.0, 15.0]
+            [[observation]]
+            variable = "x"
+            bins = { strategy = "equal_width", lo = 0, hi = 1, n = 100000 }
+            [[observation]]
+            variable = "y"
+            levels = [1.0, 2.0]
+            [[observation]]
+            variable = "z"
+            bins = { strategy = "freedman_diaconis" }
+            [episode]
+            reward = "1"
+        "#,
+        )
+        .unwrap();
+        assert_eq!(s.known_states(), Some(200_000));
+        assert_eq!(s.n_actions_checked(), Some(2));
+        for _ in 0..3 {
+            s.observation.push(s.observation[0].clone());
+        }
+        assert_eq!(s.known_states(), None, "2e20 states");
+        s.action[0].values = vec![0.0; 1 << 13];
+        for _ in 0..4 {
+            s.action.push(s.action[0].clone());
+        }
+        assert_eq!(s.n_actions_checked(), None, "2^65 actions");
+        assert_eq!(BinSpec::Quantile { q: 0.1 }.max_bins(), Some(10));
+        assert_eq!(BinSpec::Quantile { q: 0.0 }.max_bins(), Some(u64::MAX));
     }
 }

@@ -206,5 +206,29 @@ fn check(args: &CheckArgs) -> Result<()> {
         caps.reset,
         caps.one_instance_per_process
     );
+    // The Q table as far as the file tells (check() refused what cannot
+    // be allocated); train's size guard refuses a large one unless --force.
+    let states = spec.known_states().unwrap_or(u64::MAX);
+    let entries = states.saturating_mul(c.n_actions() as u64);
+    let bins = || spec.observation.iter().filter_map(|o| o.bins.as_ref());
+    let bound = if bins().any(|b| b.max_bins().is_none()) {
+        "at least "
+    } else if bins().any(|b| b.needs_history()) {
+        "up to "
+    } else {
+        ""
+    };
+    println!(
+        "  Q table: {bound}{states} states x {} actions = {entries} entries ({:.1} MiB per agent)",
+        c.n_actions(),
+        (entries.saturating_mul(agent::QTABLE_ENTRY_BYTES)) as f64 / (1u64 << 20) as f64
+    );
+    if entries > agent::MAX_QTABLE_ENTRIES {
+        eprintln!(
+            "warning: {}: a Q table of {entries} entries is beyond the limit of {:.0e}: `tclrl train` refuses it unless --force",
+            args.file.display(),
+            agent::MAX_QTABLE_ENTRIES as f64
+        );
+    }
     Ok(())
 }

@@ -67,7 +67,7 @@ pub fn kind_of(e: &AgentError) -> Kind {
             | SimError::NotSettable { .. }
             | SimError::InvalidValue { .. },
         ) => Kind::Config,
-        AgentError::Simulator(_) => Kind::Simulation,
+        AgentError::Simulator(_) | AgentError::NonFinite { .. } => Kind::Simulation,
         _ => Kind::Other,
     }
 }

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use crate::env::Trajectory;
 use crate::error::AgentError;
+use crate::file_name::encode;
 use crate::output::{self, EpisodeRecord};
 use crate::plot;
 use crate::spec::EnvSpec;
@@ -90,7 +91,11 @@ pub(crate) fn write_sweep(
     write_episodes(&dir.join("episodes.csv"), records, metric, &label)?;
     for (a, t) in actions.iter().zip(trajs) {
         trajectory_csv(
-            &dir.join(format!("trajectory_{phase}_{label}{}.csv", fmt_action(a))),
+            &dir.join(format!(
+                "trajectory_{phase}_{}{}.csv",
+                encode(&label),
+                fmt_action(a)
+            )),
             t,
         )?;
     }
@@ -106,7 +111,7 @@ pub(crate) fn write_sweep(
         ));
     }
     plot::boxplot(
-        &dir.join(format!("{metric}_by_{label}")),
+        &dir.join(format!("{}_by_{}", encode(metric), encode(&label))),
         &format!("{}: episode {metric} per constant {label}", summary.label),
         &episodes_ylabel(spec),
         &groups,
@@ -293,7 +298,7 @@ pub(crate) fn write_train(
         groups.push(("baseline".into(), b.clone()));
     }
     plot::boxplot(
-        &dir.join(format!("test_{metric}_boxplot")),
+        &dir.join(format!("test_{}_boxplot", encode(metric))),
         &format!("Test episodes: {metric}"),
         &episodes_ylabel(spec),
         &groups,

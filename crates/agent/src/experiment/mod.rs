@@ -36,7 +36,10 @@ use crate::stats::Stats;
 pub use config::{
     paper_constant_ks, BaselineConfig, CompetingConfig, HistorySource, SweepConfig, TrainConfig,
 };
-pub use size::{MAX_STEPS_PER_EPISODE, MAX_TOTAL_STEPS, MAX_TRAJECTORY_BYTES};
+pub use size::{
+    ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES, MAX_STEPS_PER_EPISODE, MAX_TOTAL_STEPS,
+    MAX_TRAJECTORY_BYTES, QTABLE_ENTRY_BYTES,
+};
 pub use sweep::{run_baseline, run_baseline_env, run_sweep, run_sweep_env};
 pub use train::{run_train, run_train_env};
 

@@ -16,7 +16,7 @@ use crate::output::EpisodeRecord;
 use crate::qlearn::QLearner;
 use crate::spec::EnvSpec;
 
-use super::size::RunSize;
+use super::size::{RunSize, Tables};
 use super::{RunContext, SimulatorFactory};
 
 /// What every task drives: an environment over a simulator of its own.
@@ -62,13 +62,20 @@ pub struct ModelFacts {
 
 impl ModelFacts {
     /// The size of a run of `episodes` episodes of up to `steps` steps on
-    /// `threads` workers.
-    pub(crate) fn size(&self, episodes: usize, steps: usize, threads: usize) -> RunSize {
+    /// `threads` workers, with the Q tables `tables`.
+    pub(crate) fn size(
+        &self,
+        episodes: usize,
+        steps: usize,
+        threads: usize,
+        tables: Tables,
+    ) -> RunSize {
         RunSize {
             episodes: episodes as u64,
             steps_per_episode: (steps as u64).saturating_add(self.compiled.warmup_steps() as u64),
             values_per_step: self.compiled.columns().len() as u64,
             threads: threads as u64,
+            tables,
         }
     }
 }
@@ -80,8 +87,9 @@ fn make_worker(factory: &SimulatorFactory, spec: &EnvSpec) -> Result<Worker, Age
 }
 
 /// The workers of one experiment. With one thread every task runs on the
-/// same instance, in index order (and a model that allows only one
-/// instance per process is refused any other thread count).
+/// same instance, in index order (the only way for a model that allows one
+/// instance per process: `--threads 0` then means 1, and a larger explicit
+/// count is refused).
 pub struct Workers<'a> {
     factory: &'a SimulatorFactory,
     spec: EnvSpec,
@@ -99,11 +107,6 @@ impl<'a> Workers<'a> {
         spec: &EnvSpec,
         max_tasks: usize,
     ) -> Result<Workers<'a>, AgentError> {
-        let (threads, note) =
-            super::size::effective_threads(ctx.threads, max_tasks, super::size::cores());
-        if let Some(n) = note {
-            ctx.progress.note(&n);
-        }
         let probe = make_worker(ctx.factory, spec)?;
         let caps = probe.simulator().capabilities();
         let facts = ModelFacts {
@@ -111,10 +114,29 @@ impl<'a> Workers<'a> {
             reset_strategy: probe.reset_strategy().to_string(),
             compiled: probe.compiled().clone(),
         };
+        let (threads, note) = if caps.one_instance_per_process && ctx.threads == 0 {
+            (
+                1,
+                (super::size::cores() > 1 && max_tasks > 1).then(|| {
+                    format!(
+                        "{} declares canBeInstantiatedOnlyOncePerProcess: running on one \
+                         thread (results do not depend on it; --isolate runs instances in \
+                         processes of their own)",
+                        facts.model
+                    )
+                }),
+            )
+        } else {
+            super::size::effective_threads(ctx.threads, max_tasks, super::size::cores())
+        };
+        if let Some(n) = note {
+            ctx.progress.note(&n);
+        }
         if caps.one_instance_per_process && threads != 1 {
             return Err(AgentError::InvalidConfig(format!(
                 "{} declares canBeInstantiatedOnlyOncePerProcess, so it cannot run on several \
-                 threads of one process: run with --threads 1 (results do not depend on it)",
+                 threads of one process: run with --threads 1 or 0 (results do not depend on \
+                 it), or with --isolate",
                 facts.model
             )));
         }
@@ -190,7 +212,7 @@ pub fn constant_episode(
         }
     };
     let ep = Episode {
-        metric: env.metric(),
+        metric: episode_metric(env)?,
         steps: env.steps(),
         terminated,
         seed,
@@ -231,9 +253,35 @@ pub fn q_episode<S: Simulator>(
         agent.end_episode();
     }
     Ok(Episode {
-        metric: env.metric(),
+        metric: episode_metric(env)?,
         steps: env.steps(),
         terminated,
         seed,
+    })
+}
+
+/// The finished episode's metric; a sum or mean of finite samples that
+/// overflows is an error, as a non-finite sample is.
+fn episode_metric<S: Simulator>(env: &Env<S>) -> Result<f64, AgentError> {
+    let m = env.metric();
+    if m.is_finite() {
+        return Ok(m);
+    }
+    let spec = &env.compiled().spec.episode;
+    Err(AgentError::NonFinite {
+        key: "the episode's metric".into(),
+        expr: format!(
+            "{} of {}",
+            match spec.metric_aggregate {
+                crate::spec::Aggregate::Mean => "mean",
+                crate::spec::Aggregate::Sum => "sum",
+                crate::spec::Aggregate::Last => "last",
+            },
+            crate::expr::abbreviate(spec.metric.as_deref().unwrap_or(&spec.reward))
+        ),
+        value: m,
+        step: env.steps(),
+        time: env.values()[crate::env::TIME_SLOT],
+        reads: format!("{} finite samples", env.trajectory().len()),
     })
 }

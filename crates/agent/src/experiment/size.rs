@@ -13,6 +13,66 @@ pub const MAX_TOTAL_STEPS: u64 = 10_000_000_000;
 /// run is refused.
 pub const MAX_TRAJECTORY_BYTES: u64 = 8 << 30;
 
+/// Bytes of one Q-table entry: its value and its visit count.
+pub const QTABLE_ENTRY_BYTES: u64 = 16;
+/// Entries of one Q table (states x actions) beyond which a run is refused.
+pub const MAX_QTABLE_ENTRIES: u64 = 100_000_000;
+/// Entries of one Q table that could not be allocated at all, even with
+/// `--force`.
+pub const ALLOCATABLE_QTABLE_ENTRIES: u64 = isize::MAX as u64 / QTABLE_ENTRY_BYTES;
+
+/// The Q tables of a run: `entries` each (`None`: more than can be
+/// counted), `agents` of them held until the run ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Tables {
+    pub entries: Option<u64>,
+    pub agents: u64,
+}
+
+impl Tables {
+    /// No tabular agent (baseline, sweep).
+    pub const NONE: Tables = Tables {
+        entries: Some(0),
+        agents: 0,
+    };
+
+    fn bytes(&self) -> u64 {
+        self.entries
+            .unwrap_or(u64::MAX)
+            .saturating_mul(QTABLE_ENTRY_BYTES)
+            .saturating_mul(self.agents)
+    }
+
+    fn entries_text(&self) -> String {
+        self.entries
+            .map_or("more than 2^64".into(), |e| e.to_string())
+    }
+
+    /// Refuse tables that cannot exist at all (whatever `force` says) and
+    /// absurd ones unless `force`.
+    pub fn check(&self, force: bool) -> Result<(), AgentError> {
+        let entries = self.entries.unwrap_or(u64::MAX);
+        if entries > ALLOCATABLE_QTABLE_ENTRIES {
+            return Err(AgentError::TooLarge(format!(
+                "a Q table of {} entries (states x actions) cannot be allocated: reduce the \
+                 observations' bins or levels, or the actions",
+                self.entries_text()
+            )));
+        }
+        if force || entries <= MAX_QTABLE_ENTRIES {
+            return Ok(());
+        }
+        Err(AgentError::TooLarge(format!(
+            "a Q table of {} entries (states x actions) needs {} for each of {} agent(s); \
+             the limit is {MAX_QTABLE_ENTRIES:.0e} entries: reduce the observations' bins or \
+             levels, or the actions, or pass --force to run it anyway",
+            self.entries_text(),
+            human_bytes(entries.saturating_mul(QTABLE_ENTRY_BYTES)),
+            self.agents
+        )))
+    }
+}
+
 /// What a run would do, estimated before it starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct RunSize {
@@ -22,6 +82,7 @@ pub(crate) struct RunSize {
     /// Values recorded per step (time, read variables, actions).
     pub values_per_step: u64,
     pub threads: u64,
+    pub tables: Tables,
 }
 
 impl RunSize {
@@ -30,7 +91,7 @@ impl RunSize {
     }
 
     /// Bytes of the trajectories (and metric samples) held at once.
-    fn memory(&self) -> u64 {
+    fn trajectory_memory(&self) -> u64 {
         self.steps_per_episode
             .saturating_mul(self.values_per_step + 1)
             .saturating_mul(8)
@@ -39,7 +100,9 @@ impl RunSize {
 
     /// Refuse an absurd run (unless `force`), saying how big it is.
     pub fn check(&self, label: &str, force: bool) -> Result<(), AgentError> {
-        let (total, memory) = (self.total_steps(), self.memory());
+        self.tables.check(force)?;
+        let total = self.total_steps();
+        let memory = self.trajectory_memory().saturating_add(self.tables.bytes());
         if force
             || (self.steps_per_episode <= MAX_STEPS_PER_EPISODE
                 && total <= MAX_TOTAL_STEPS
@@ -47,12 +110,21 @@ impl RunSize {
         {
             return Ok(());
         }
+        let tables = if self.tables.agents > 0 {
+            format!(
+                " and {} Q table(s) of {} entries",
+                self.tables.agents,
+                self.tables.entries_text()
+            )
+        } else {
+            String::new()
+        };
         Err(AgentError::TooLarge(format!(
             "this {label} would simulate {} episode(s) of up to {} steps ({:.3e} steps in \
-             all) and hold about {} of trajectories in memory ({} worker(s)); the limits are \
-             {MAX_STEPS_PER_EPISODE:.0e} steps per episode, {MAX_TOTAL_STEPS:.0e} steps in all \
-             and {}: check the step (env.dt, time.step) and the episode length, or pass --force \
-             to run it anyway",
+             all) and hold about {} in memory (trajectories of {} worker(s){tables}); the \
+             limits are {MAX_STEPS_PER_EPISODE:.0e} steps per episode, {MAX_TOTAL_STEPS:.0e} \
+             steps in all and {}: check the step (env.dt, time.step), the episode length and \
+             the bins, or pass --force to run it anyway",
             self.episodes,
             self.steps_per_episode,
             total as f64,
@@ -125,6 +197,7 @@ mod tests {
             steps_per_episode: 200_000_000_000,
             values_per_step: 4,
             threads: 2,
+            tables: Tables::NONE,
         };
         let e = size.check("baseline", false).unwrap_err().to_string();
         assert!(
@@ -140,5 +213,47 @@ mod tests {
             ..size
         };
         fine.check("baseline", false).unwrap();
+    }
+
+    #[test]
+    fn q_tables_count_in_the_guard_and_impossible_ones_are_refused_even_forced() {
+        let run = |entries: Option<u64>, agents: u64| RunSize {
+            episodes: 10,
+            steps_per_episode: 100,
+            values_per_step: 4,
+            threads: 1,
+            tables: Tables { entries, agents },
+        };
+        run(Some(20_000), 5).check("training run", false).unwrap();
+        // 4 observations x 100,000 bins x 2 actions: more than 2^64
+        let e = run(None, 5)
+            .check("training run", true)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("more than 2^64") && e.contains("cannot be allocated"),
+            "{e}"
+        );
+        let e = run(Some(u64::MAX / 2), 1)
+            .check("training run", true)
+            .unwrap_err();
+        assert!(e.to_string().contains("cannot be allocated"), "{e}");
+        // 1e9 bins x 2 actions: refused with its memory unless forced
+        let big = run(Some(2_000_000_000), 5);
+        let e = big.check("training run", false).unwrap_err().to_string();
+        assert!(
+            e.contains("2000000000 entries") && e.contains("29.8 GiB"),
+            "{e}"
+        );
+        assert!(e.contains("--force"), "{e}");
+        big.check("training run", true).unwrap();
+        // below the entry limit, but too much memory for all agents at once
+        let e = run(Some(90_000_000), 10)
+            .check("training run", false)
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("10 Q table(s) of 90000000 entries"),
+            "{e}"
+        );
     }
 }

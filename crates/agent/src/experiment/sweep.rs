@@ -14,6 +14,7 @@ use crate::stats::Stats;
 use super::artifacts;
 use super::run::Run;
 use super::runner::{constant_episode, Episode, Workers};
+use super::size::Tables;
 use super::{
     feeder_size, BaselineConfig, ConfigFile, KStats, RunContext, SweepConfig, SweepSummary,
 };
@@ -198,7 +199,7 @@ fn sweep_core(
     let steps = workers.facts.compiled.n_steps();
     workers
         .facts
-        .size(total, steps, workers.threads())
+        .size(total, steps, workers.threads(), Tables::NONE)
         .check(label, ctx.force)?;
     let run = Run::open(ctx, label, config_file)?;
     let seed = spec.seed;

@@ -21,6 +21,7 @@ use crate::stats::{mean_curve, moving_average, Stats};
 use super::artifacts;
 use super::run::Run;
 use super::runner::{q_episode, Worker, Workers};
+use super::size::Tables;
 use super::sweep::{
     constant_grid, k_column, metrics, select_constant, trajectories, ConstantSelection,
 };
@@ -361,6 +362,7 @@ fn repeat_episode(
     bootstrap: Option<&StateEncoder>,
     ca_history: &[Vec<f64>],
     steps: (usize, usize),
+    force: bool,
 ) -> Result<(), AgentError> {
     let (train_steps, test_steps) = steps;
     let r = p.repeat;
@@ -373,9 +375,10 @@ fn repeat_episode(
             let bootstrap = bootstrap.ok_or_else(|| {
                 AgentError::InvalidConfig("history episodes without a bootstrap binning".into())
             })?;
-            let agent = p.history_agent.get_or_insert_with(|| {
-                QLearner::new(bootstrap.n_states(), n_actions, spec.qlearning.clone())
-            });
+            let agent = match &mut p.history_agent {
+                Some(a) => a,
+                none => none.insert(new_agent(spec, bootstrap, n_actions, force)?),
+            };
             let ep = q_episode(env, agent, bootstrap, rng, seed_of("history", e), true)?;
             for (samples, o) in p.history_samples.iter_mut().zip(&spec.observation) {
                 samples.extend(env.trajectory().column(&o.variable));
@@ -385,7 +388,7 @@ fn repeat_episode(
         }
         Next::Train(e) => {
             env.set_steps(train_steps);
-            let (enc, agent) = trained(spec, p, env, ca_history)?;
+            let (enc, agent) = trained(spec, p, env, ca_history, force)?;
             let ep = q_episode(env, agent, enc, rng, seed_of("train", e), true)?;
             if e == 0 {
                 p.first_train = env.trajectory().clone();
@@ -396,7 +399,7 @@ fn repeat_episode(
         }
         Next::Test(e) => {
             env.set_steps(test_steps);
-            let (enc, agent) = trained(spec, p, env, ca_history)?;
+            let (enc, agent) = trained(spec, p, env, ca_history, force)?;
             let ep = q_episode(env, agent, enc, rng, test_seed(spec.seed, e), false)?;
             if e == 0 {
                 p.first_test = env.trajectory().clone();
@@ -409,6 +412,22 @@ fn repeat_episode(
     Ok(())
 }
 
+/// A fresh agent for `enc`'s states, once its table passes the size guard
+/// (data-driven bins are known only now).
+fn new_agent(
+    spec: &EnvSpec,
+    enc: &StateEncoder,
+    n_actions: usize,
+    force: bool,
+) -> Result<QLearner, AgentError> {
+    Tables {
+        entries: (enc.n_states() as u64).checked_mul(n_actions as u64),
+        agents: spec.train.repeats as u64,
+    }
+    .check(force)?;
+    QLearner::new(enc.n_states(), n_actions, spec.qlearning.clone())
+}
+
 /// The encoder and agent being trained, built on first use from the
 /// history (Q-learning history episodes, or the competing approach's).
 fn trained<'p>(
@@ -416,6 +435,7 @@ fn trained<'p>(
     p: &'p mut RepeatProgress,
     env: &Worker,
     ca_history: &[Vec<f64>],
+    force: bool,
 ) -> Result<(&'p StateEncoder, &'p mut QLearner), AgentError> {
     if p.encoder.is_none() {
         let history = if history_episodes(spec) > 0 {
@@ -425,11 +445,7 @@ fn trained<'p>(
         };
         p.history_agent = None;
         let enc = build_encoder(spec, env.compiled(), &history, false)?;
-        p.agent = Some(QLearner::new(
-            enc.n_states(),
-            env.n_actions(),
-            spec.qlearning.clone(),
-        ));
+        p.agent = Some(new_agent(spec, &enc, env.n_actions(), force)?);
         p.encoder = Some(enc);
     }
     match (&p.encoder, &mut p.agent) {
@@ -489,6 +505,7 @@ fn train_repeat(
             bootstrap.as_ref(),
             ca_history,
             steps,
+            run.ctx.force,
         ) {
             p.agent = agent_before;
             p.history_agent = history_agent_before;
@@ -535,9 +552,9 @@ fn train_repeat(
     })
 }
 
-fn validate(spec: &EnvSpec) -> Result<(), AgentError> {
+/// The `[train]` settings (`env check` reports the same).
+pub(crate) fn validate(spec: &EnvSpec) -> Result<(), AgentError> {
     let t = &spec.train;
-    spec.qlearning.validate()?;
     if t.repeats == 0 || t.train_episodes == 0 || t.test_episodes == 0 {
         return Err(AgentError::InvalidConfig(
             "repeats, train_episodes and test_episodes must be >= 1".into(),
@@ -569,6 +586,7 @@ fn train_core(
     ctx: &RunContext,
     config_file: &dyn ConfigFile,
 ) -> Result<TrainSummary, AgentError> {
+    spec.qlearning.validate()?;
     validate(spec)?;
     let t = &spec.train;
     let t0 = Instant::now();
@@ -598,6 +616,13 @@ fn train_core(
             ref_eps + t.repeats * per_repeat,
             train_steps.max(test_steps),
             workers.threads(),
+            Tables {
+                entries: spec
+                    .known_states()
+                    .zip(spec.n_actions_checked())
+                    .and_then(|(s, a)| s.checked_mul(a)),
+                agents: t.repeats as u64,
+            },
         )
         .check("training run", ctx.force)?;
     let run = Run::open(ctx, "train", config_file)?;
