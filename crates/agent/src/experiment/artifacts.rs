@@ -9,6 +9,7 @@ use run_dir::RunDir;
 
 use crate::env::Trajectory;
 use crate::error::AgentError;
+use crate::file_name::encode;
 use crate::output::{self, EpisodeRecord, Outputs};
 use crate::plot;
 use crate::spec::EnvSpec;
@@ -96,7 +97,11 @@ pub(crate) fn write_sweep(
     for (a, t) in actions.iter().zip(trajs) {
         trajectory_csv(
             out,
-            &dir.join(format!("trajectory_{phase}_{label}{}.csv", fmt_action(a))),
+            &dir.join(format!(
+                "trajectory_{phase}_{}{}.csv",
+                encode(&label),
+                fmt_action(a)
+            )),
             t,
         )?;
     }
@@ -113,7 +118,7 @@ pub(crate) fn write_sweep(
     }
     plot::boxplot(
         out,
-        &dir.join(format!("{metric}_by_{label}")),
+        &dir.join(format!("{}_by_{}", encode(metric), encode(&label))),
         &format!("{}: episode {metric} per constant {label}", summary.label),
         &episodes_ylabel(spec),
         &groups,
@@ -315,7 +320,7 @@ pub(crate) fn write_train(
     }
     plot::boxplot(
         out,
-        &dir.join(format!("test_{metric}_boxplot")),
+        &dir.join(format!("test_{}_boxplot", encode(metric))),
         &format!("Test episodes: {metric}"),
         &episodes_ylabel(spec),
         &groups,
