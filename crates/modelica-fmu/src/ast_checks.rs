@@ -97,6 +97,97 @@ pub(crate) fn lookup_class<'a>(
     None
 }
 
+/// No class reachable from the exported one (through `extends` and the
+/// types of components) inherits from itself, directly (`model Rec extends
+/// Rec;`) or through others (`A extends B; B extends A;`): rumoca 0.7.28
+/// accepts such a class and the exporter would build an FMU of whatever
+/// is left. The error is at the `extends` clause that closes the cycle.
+pub(crate) fn check_extends_cycles(
+    def: &StoredDefinition,
+    class_path: &[&str],
+    file: &str,
+) -> Result<(), ExportError> {
+    let mut seen: HashSet<Vec<String>> = HashSet::new();
+    let mut acyclic: HashSet<Vec<String>> = HashSet::new();
+    let mut todo = vec![class_path.iter().map(|s| s.to_string()).collect::<Vec<_>>()];
+    while let Some(path) = todo.pop() {
+        if !seen.insert(path.clone()) {
+            continue;
+        }
+        let segments: Vec<&str> = path.iter().map(String::as_str).collect();
+        let Some(class) = find_class(def, &segments) else {
+            continue;
+        };
+        extends_chain(
+            def,
+            class,
+            &path,
+            &mut vec![path.clone()],
+            &mut acyclic,
+            file,
+        )?;
+        let outer = &path[..path.len() - 1];
+        for ext in &class.extends {
+            if let Some((_, base)) = lookup_class(def, outer, &ext.comp.to_string()) {
+                todo.push(base);
+            }
+        }
+        for comp in class.components.values() {
+            if let Some((_, class)) = lookup_class(def, &path, &comp.type_name.to_string()) {
+                todo.push(class);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Follows the `extends` clauses of `class` (at `path`) depth first;
+/// `stack` holds the classes on the way, `path` last; `acyclic` the
+/// classes whose bases are known to hold no cycle (each is followed once).
+fn extends_chain(
+    def: &StoredDefinition,
+    class: &ClassDefinition,
+    path: &[String],
+    stack: &mut Vec<Vec<String>>,
+    acyclic: &mut HashSet<Vec<String>>,
+    file: &str,
+) -> Result<(), ExportError> {
+    let outer = &path[..path.len() - 1];
+    for ext in &class.extends {
+        let Some((base, base_path)) = lookup_class(def, outer, &ext.comp.to_string()) else {
+            continue;
+        };
+        if acyclic.contains(&base_path) {
+            continue;
+        }
+        let at = SourceRef::new(file, ext.location.start_line);
+        if let Some(first) = stack.iter().position(|p| *p == base_path) {
+            let what = if first + 1 == stack.len() {
+                format!("class `{}` extends itself", base_path.join("."))
+            } else {
+                let cycle: Vec<String> = stack[first..]
+                    .iter()
+                    .chain([&base_path])
+                    .map(|p| format!("`{}`", p.join(".")))
+                    .collect();
+                format!("cyclic inheritance: {}", cycle.join(" extends "))
+            };
+            return Err(ExportError::Unsupported { at, what });
+        }
+        if stack.len() > 64 {
+            return Err(ExportError::Unsupported {
+                at,
+                what: "more than 64 levels of `extends`".to_string(),
+            });
+        }
+        stack.push(base_path.clone());
+        extends_chain(def, base, &base_path, stack, acyclic, file)?;
+        stack.pop();
+    }
+    acyclic.insert(path.to_vec());
+    Ok(())
+}
+
 /// A member declared in `class` or inherited through `extends`.
 pub(crate) fn find_member<'a>(
     def: &'a StoredDefinition,

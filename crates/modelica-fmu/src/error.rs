@@ -31,6 +31,47 @@ impl fmt::Display for SourceRef {
     }
 }
 
+/// `text` without terminal escape sequences. rumoca renders its
+/// diagnostics with colours whatever the output (owo-colors, unconditional
+/// in its syntax errors); our errors are plain text, whether they are
+/// printed on a terminal, captured or embedded in a Python exception.
+/// Removes CSI sequences (`ESC [ ... final`, colours), OSC sequences
+/// (`ESC ] ... BEL` or `ESC ] ... ESC \`, hyperlinks) and other two-byte
+/// escapes.
+pub(crate) fn plain_text(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c != '\u{1b}' {
+            out.push(c);
+            continue;
+        }
+        match chars.next() {
+            Some('[') => {
+                // parameters and intermediates, then one final byte @ to ~
+                for c in chars.by_ref() {
+                    if ('@'..='~').contains(&c) {
+                        break;
+                    }
+                }
+            }
+            Some(']') => {
+                while let Some(c) = chars.next() {
+                    if c == '\u{7}' {
+                        break;
+                    }
+                    if c == '\u{1b}' && chars.peek() == Some(&'\\') {
+                        chars.next();
+                        break;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
 fn join_lines(lines: &[u32]) -> String {
     lines
         .iter()
@@ -103,4 +144,28 @@ pub enum ExportError {
 
     #[error("FMU generation failed: {0}")]
     Codegen(#[from] fmu_codegen::CodegenError),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plain_text_drops_colours_and_hyperlinks_and_keeps_the_rest() {
+        assert_eq!(
+            plain_text("Check the \u{1b}[36mModelica syntax\u{1b}[39m near"),
+            "Check the Modelica syntax near"
+        );
+        assert_eq!(
+            plain_text("\u{1b}[1;38;2;255;30;30m\u{d7}\u{1b}[0m Syntax error"),
+            "\u{d7} Syntax error"
+        );
+        assert_eq!(
+            plain_text("\u{1b}]8;;file:///a.mo\u{1b}\\a.mo\u{1b}]8;;\u{1b}\\:3"),
+            "a.mo:3"
+        );
+        assert_eq!(plain_text("\u{1b}]8;;x\u{7}y"), "y");
+        assert_eq!(plain_text("line 1\n  line 2 [ok]"), "line 1\n  line 2 [ok]");
+        assert_eq!(plain_text("cut \u{1b}["), "cut ");
+    }
 }

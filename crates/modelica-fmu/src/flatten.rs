@@ -112,7 +112,7 @@ fn rumoca_flatten(
             .map_err(|e| ExportError::Flatten {
                 file: file.to_string(),
                 class: class.clone(),
-                message: e.to_string(),
+                message: crate::error::plain_text(&e.to_string()),
             })
     })?;
     ast_checks::verify_modifiers(&expected, &compiled.expanded_class)?;

@@ -15,8 +15,10 @@
 //!    class: arrays of components, `for` and `sum` inside component
 //!    classes, binding modifiers on component inputs
 //!    (`TCL t(v = v)`), modifiers on other non-parameter members, nested
-//!    modifiers (`t(theta(start = 1))`), modifiers on `extends`. These are
-//!    rejected with the file and line.
+//!    modifiers (`t(theta(start = 1))`), modifiers on `extends`, and
+//!    classes that inherit from themselves (`model Rec extends Rec;`,
+//!    which rumoca accepts; checked first). These are rejected with the
+//!    file and line.
 //! 4. **Flatten** with rumoca (`Compiler::compile_parsed_ref`) and take its
 //!    flattened class: prefixed scalar names (`tcl[7].theta`), equations as
 //!    written with their source locations. Literal parameter modifiers found
@@ -81,6 +83,9 @@
 //!   the DAE.
 //! * Flattening keeps the literal values of parameter modifiers on scalar
 //!   components (`tcl[7].C = 3.3714`); this is verified on every export.
+//! * Syntax errors come with ANSI colours whatever the output (owo-colors
+//!   in rumoca's diagnostic); escape sequences are removed from every
+//!   message of rumoca's that goes into an [`ExportError`].
 
 mod arrays;
 mod ast_checks;
@@ -157,7 +162,7 @@ pub(crate) fn load(
     let mut def = guarded(file_name, class, || {
         rumoca::parse_source(source, file_name).map_err(|e| ExportError::Syntax {
             file: file_name.to_string(),
-            message: e.to_string(),
+            message: error::plain_text(&e.to_string()),
         })
     })?;
     let Some(class_def) = ast_checks::find_class(&def, &class_path) else {
@@ -167,6 +172,7 @@ pub(crate) fn load(
             available: ast_checks::model_names(&def),
         });
     };
+    ast_checks::check_extends_cycles(&def, &class_path, file_name)?;
     let description = class_def
         .description
         .iter()
@@ -276,7 +282,7 @@ pub(crate) fn guarded<T>(
         Err(ExportError::Flatten {
             file: file.to_string(),
             class: class.to_string(),
-            message: format!("rumoca panicked: {message}"),
+            message: format!("rumoca panicked: {}", error::plain_text(&message)),
         })
     })
 }

@@ -496,6 +496,46 @@ fn syntax_error_names_the_file() {
 }
 
 #[test]
+fn errors_from_rumoca_carry_no_terminal_escapes() {
+    // rumoca colours parts of its syntax errors unconditionally
+    let err = load_model("model A\n  Real x\nend A;\n", "Test.mo", "A").unwrap_err();
+    let msg = err.to_string();
+    assert!(!msg.contains('\u{1b}'), "{msg:?}");
+    assert_mentions(&msg, &["Modelica syntax"]);
+}
+
+#[test]
+fn a_class_that_extends_itself_is_rejected_with_its_line() {
+    let msg = error_of(
+        "model Rec\n  extends Rec;\n  Real x(start = 1, fixed = true);\nequation\n  der(x) = -x;\nend Rec;\n",
+        "Rec",
+    );
+    assert_mentions(&msg, &["Test.mo:2:", "class `Rec` extends itself"]);
+}
+
+#[test]
+fn cyclic_inheritance_is_rejected_naming_the_classes() {
+    let src = "model A\n  extends B;\nend A;\nmodel B\n  extends A;\n  Real x(start = 1, fixed = true);\nequation\n  der(x) = -x;\nend B;\n";
+    let msg = error_of(src, "A");
+    assert_mentions(
+        &msg,
+        &[
+            "Test.mo:5:",
+            "cyclic inheritance: `A` extends `B` extends `A`",
+        ],
+    );
+    // also through the class of a component, inside a package
+    let src = "package P\n  model C\n    extends D;\n  end C;\n  model D\n    extends C;\n  end D;\n  model Top\n    C c;\n    Real x(start = 1, fixed = true);\n  equation\n    der(x) = -x;\n  end Top;\nend P;\n";
+    let msg = error_of(src, "P.Top");
+    assert_mentions(&msg, &["Test.mo:6:", "`P.C` extends `P.D` extends `P.C`"]);
+    // a diamond is no cycle
+    let src = format!(
+        "{CHILD}model L\n  extends Child;\nend L;\nmodel R\n  extends Child;\nend R;\nmodel Top\n  L l;\n  R r;\nequation\n  l.v = 1;\n  r.v = 1;\nend Top;\n"
+    );
+    load_model(&src, "Test.mo", "Top").unwrap();
+}
+
+#[test]
 fn non_literal_parameter_modifier_is_rejected_because_rumoca_freezes_it() {
     let src = format!(
         "{CHILD}model Top
