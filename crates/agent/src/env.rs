@@ -167,9 +167,11 @@ impl Compiled {
         // Fixed parameters: patterns first, then exact names, each in key order.
         let mut fixed_ids = Vec::new();
         let mut fixed_values = Vec::new();
+        let mut fixed_keys = Vec::new();
         let mut keys: Vec<(&String, &ParamValue)> = spec.parameters.iter().collect();
         keys.sort_by_key(|(k, _)| !k.contains(['*', '?']));
         for (key, value) in keys {
+            let first = fixed_ids.len();
             let v = match value {
                 ParamValue::Number(x) => *x,
                 ParamValue::Bool(b) => f64::from(u8::from(*b)),
@@ -180,6 +182,7 @@ impl Compiled {
                 fixed_ids.push(id);
                 fixed_values.push(v);
             }
+            fixed_keys.push((key.as_str(), first..fixed_ids.len()));
         }
         let mut draws = Vec::new();
         for (key, dist) in &spec.randomize {
@@ -223,6 +226,16 @@ impl Compiled {
                 "resample.\"{key}\": not a key of [randomize] (only drawn values can be re-drawn)"
             )));
         }
+        // The model's own checks (the feeder's physics) of these values.
+        let fixed: Vec<(VarId, f64)> = fixed_ids
+            .iter()
+            .copied()
+            .zip(fixed_values.iter().copied())
+            .collect();
+        let drawn: Vec<_> = (spec.randomize.iter().zip(&draws))
+            .map(|((key, _), d)| (key.as_str(), d.ids.as_slice(), &d.dist))
+            .collect();
+        crate::parameter_check::check(sim, &fixed, &fixed_keys, &drawn)?;
         let n_draws = draws.iter().map(|d| d.ids.len()).sum();
         let action_ids = spec
             .action

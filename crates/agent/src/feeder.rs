@@ -249,11 +249,11 @@ impl EnvConfig {
     }
 
     /// The feeder's parameters as this config sets them must make physical
-    /// sense: `R`, `C`, `g0` > 0, a dead band with `theta_min < theta_max`,
-    /// `u` in [0, 1], `range >= 0`, `T_v > 0`, `0 < v_min <= v_max` (the
-    /// native model's own checks, [`tcl_model::FeederParams::validate`],
-    /// plus those it leaves to the user). Checked for both backends, before
-    /// anything runs.
+    /// sense ([`tcl_model::FeederParams::validate`]: `R`, `C`, `g0` > 0, a
+    /// dead band with `theta_min < theta_max`, `u` in [0, 1], `range >= 0`,
+    /// `T_v > 0`, `0 < v_min <= v_max`), checked on the paper's 20 TCLs
+    /// before anything runs; the model checks them again for its own size
+    /// when the environment is compiled ([`simulator::Simulator::check_parameters`]).
     fn validate_physics(&self) -> Result<(), AgentError> {
         let mut p = tcl_model::FeederParams::default();
         let rpl = self.rpl_parameters();
@@ -269,30 +269,11 @@ impl EnvConfig {
                 }
             }
         }
-        let physics = |e: tcl_model::BackendError| {
+        p.validate().map_err(|e| {
             AgentError::InvalidConfig(format!(
                 "env: the feeder's parameters make no physical sense: {e}"
             ))
-        };
-        p.validate().map_err(physics)?;
-        for (i, t) in p.tcls.iter().enumerate() {
-            let check = |name: &str, value: f64, ok: bool, need: &str| {
-                if ok {
-                    Ok(())
-                } else {
-                    Err(physics(tcl_model::BackendError::InvalidValue {
-                        name: format!("tcl[{}].{name}", i + 1),
-                        value,
-                        reason: need.to_string(),
-                    }))
-                }
-            };
-            check("C", t.C, t.C > 0.0, "must be > 0")?;
-            check("g0", t.g0, t.g0 > 0.0, "must be > 0")?;
-            check("u", t.u, (0.0..=1.0).contains(&t.u), "must be in [0, 1]")?;
-            check("range", t.range, t.range >= 0.0, "must be >= 0")?;
-        }
-        Ok(())
+        })
     }
 
     /// The backend parameters that realise the RPL profile over the window.

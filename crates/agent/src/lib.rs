@@ -76,6 +76,7 @@ pub mod feeder;
 #[cfg(test)]
 pub(crate) mod mock;
 pub mod output;
+pub(crate) mod parameter_check;
 pub mod plot;
 pub mod qlearn;
 pub mod seed;

@@ -274,23 +274,25 @@ impl Model {
         }
     }
 
-    /// A new instance.
+    /// A new instance. An FMU with the feeder's variables gets the
+    /// feeder's physical checks of its parameters
+    /// ([`tcl_model::with_feeder_checks`]), as the native feeder has them.
     pub fn instantiate(&self) -> Result<Box<dyn Simulator>, SimError> {
-        match self {
-            Model::Native { tcls } => Ok(Box::new(NativeFeeder::new(*tcls))),
+        let fmu: Box<dyn Simulator> = match self {
+            Model::Native { tcls } => return Ok(Box::new(NativeFeeder::new(*tcls))),
             Model::Fmu { fmu, interface, .. } => {
-                Ok(Box::new(fmu_backend::FmuSimulator::with_interface(
+                Box::new(fmu_backend::FmuSimulator::with_interface(
                     fmu.clone(),
                     *interface,
                     me_driver::DriverOptions::default(),
-                )?))
+                )?)
             }
             Model::Isolated {
                 path,
                 md,
                 interface,
                 isolation,
-            } => Ok(Box::new(
+            } => Box::new(
                 fmu_worker::IsolatedSimulator::spawn_with(
                     path,
                     md,
@@ -302,8 +304,9 @@ impl Model {
                     message: e.to_string(),
                     source: Some(Box::new(e)),
                 })?,
-            )),
-        }
+            ),
+        };
+        Ok(tcl_model::with_feeder_checks(fmu))
     }
 
     /// One simulator per worker.

@@ -78,6 +78,10 @@ pub struct FmuBackend {
     parameters: BTreeMap<String, ParamRef>,
     /// Values set through [`Backend::set_parameter`], re-applied on reset.
     overrides: BTreeMap<String, ParamValue>,
+    /// The FMU's variables and the feeder's physical checks of them, run
+    /// on the overrides at every reset (as the native model does).
+    variables: simulator::VariableTable,
+    checks: Option<tcl_model::FeederChecks>,
     time: f64,
     outputs: Outputs,
     initialised: bool,
@@ -128,8 +132,12 @@ impl FmuBackend {
         let vr_on = (1..=n_tcl)
             .map(|i| vr(&format!("{}.on", naming.instance(i))))
             .collect::<Result<Vec<_>, _>>()?;
+        let variables = variable_table(md);
+        let checks = tcl_model::FeederChecks::of(&variables);
         let instance = fmu.instantiate("tclrl", false, false)?;
         Ok(Self {
+            variables,
+            checks,
             instance,
             n_tcl,
             naming,
@@ -212,6 +220,36 @@ impl FmuBackend {
         Err(BackendError::UnknownParameter {
             name: name.to_string(),
             hint: did_you_mean::hint(name, self.parameters.keys()),
+        })
+    }
+
+    /// The overrides make physical sense for the feeder.
+    fn check_overrides(&self) -> Result<(), BackendError> {
+        let Some(checks) = &self.checks else {
+            return Ok(());
+        };
+        let values: Vec<(simulator::VarId, f64)> = self
+            .overrides
+            .iter()
+            .filter_map(|(name, v)| {
+                let x = match v {
+                    ParamValue::Real(x) => *x,
+                    ParamValue::Boolean(b) => f64::from(u8::from(*b)),
+                };
+                Some((self.variables.find(name)?, x))
+            })
+            .collect();
+        checks.check(&self.variables, &values).map_err(|e| match e {
+            simulator::SimError::InvalidValue {
+                name,
+                value,
+                reason,
+            } => BackendError::InvalidValue {
+                name,
+                value,
+                reason,
+            },
+            other => BackendError::Other(other.to_string()),
         })
     }
 
@@ -309,6 +347,7 @@ impl Backend for FmuBackend {
                 self.set_parameter(&name, u)?;
             }
         }
+        self.check_overrides()?;
         if self.initialised {
             self.instance.reset().map_err(|e| sim_error(self.time, e))?;
         }

@@ -277,6 +277,18 @@ pub trait Simulator: Send {
 
     /// Return to the saved state (the time included).
     fn restore_snapshot(&mut self) -> Result<(), SimError>;
+
+    /// Check parameter values against what the model itself requires of
+    /// them beyond their type (physical sense: a positive capacitance, a
+    /// lower edge below an upper one), before anything is set: `values`
+    /// are applied in order over the model's start values and checked
+    /// together, nothing is changed. A model that knows no such rules
+    /// accepts everything (the default); one that does also enforces them
+    /// when the values are set and initialised.
+    fn check_parameters(&self, values: &[(VarId, f64)]) -> Result<(), SimError> {
+        let _ = values;
+        Ok(())
+    }
 }
 
 /// `Simulator` for a pointer to one, every method forwarded.
@@ -323,6 +335,9 @@ macro_rules! forward_simulator {
             }
             fn restore_snapshot(&mut self) -> Result<(), SimError> {
                 (**self).restore_snapshot()
+            }
+            fn check_parameters(&self, values: &[(VarId, f64)]) -> Result<(), SimError> {
+                (**self).check_parameters(values)
             }
         }
     };

@@ -337,11 +337,7 @@ impl Feeder {
         }
         let mut t = self.params.tcls[i];
         t.u = u;
-        if !(u.is_finite() && t.tau() > 0.0 && t.tau().is_finite()) {
-            return Err(bad(
-                "the time constant R * (C + u * range) must be positive and finite".into(),
-            ));
-        }
+        t.check(i + 1)?;
         self.params.tcls[i].u = u;
         if i < self.tau.len() {
             // the same operations as `restart`, so setting u before or

@@ -97,6 +97,7 @@
 //! `advance` allocates nothing once its scratch buffers have grown (the
 //! optional event log aside).
 pub mod backend;
+pub mod checks;
 pub mod feeder;
 pub mod params;
 pub mod simulator;
@@ -104,6 +105,7 @@ pub mod voltage;
 
 pub use crate::simulator::NativeFeeder;
 pub use backend::{stochastic_u, Backend, BackendError, Outputs, SwitchEvent};
+pub use checks::{with_feeder_checks, CheckedFeeder, FeederChecks};
 pub use feeder::{Feeder, Work, SIMULTANEITY_WINDOW};
 pub use params::{
     capacitance, default_apl_bin_range, default_reference_power, initial_temperature, initially_on,

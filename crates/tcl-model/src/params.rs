@@ -139,6 +139,53 @@ impl TclParams {
         self.R * (self.C + self.u * self.range)
     }
 
+    /// What TCL `index` (1-based, for the names in the error: `tcl[3].C`)
+    /// needs to make physical sense: finite values, `R`, `C` and `g0` > 0,
+    /// `u` in [0, 1], `range >= 0`, a dead band `theta_min < theta_max`
+    /// and so a positive, finite time constant `R (C + u range)`.
+    pub fn check(&self, index: usize) -> Result<(), BackendError> {
+        let name = |p: &str| format!("tcl[{index}].{p}");
+        let bad = |p: &str, value: f64, reason: String| {
+            Err(BackendError::InvalidValue {
+                name: name(p),
+                value,
+                reason,
+            })
+        };
+        for p in TCL_PARAMETER_NAMES {
+            let x = self.get(p).unwrap_or(0.0);
+            if !x.is_finite() {
+                return bad(p, x, "not a finite number".into());
+            }
+        }
+        for (p, x) in [("R", self.R), ("C", self.C), ("g0", self.g0)] {
+            if x <= 0.0 {
+                return bad(p, x, "must be > 0".into());
+            }
+        }
+        if !(0.0..=1.0).contains(&self.u) {
+            return bad("u", self.u, "must be in [0, 1]".into());
+        }
+        if self.range < 0.0 {
+            return bad("range", self.range, "must be >= 0".into());
+        }
+        if self.theta_max <= self.theta_min {
+            return bad(
+                "theta_max",
+                self.theta_max,
+                format!("must be above {} = {}", name("theta_min"), self.theta_min),
+            );
+        }
+        if !(self.tau() > 0.0 && self.tau().is_finite()) {
+            return bad(
+                "C",
+                self.C,
+                "the time constant R * (C + u * range) must be positive and finite".into(),
+            );
+        }
+        Ok(())
+    }
+
     fn get(&self, name: &str) -> Option<f64> {
         Some(match name {
             "R" => self.R,
@@ -172,7 +219,7 @@ impl TclParams {
 
     /// Set one field by its FMU name (without the `tclN.` prefix). A Boolean
     /// (`on_start`) is true for any nonzero value, as for the FMU backend.
-    fn set(&mut self, name: &str, value: f64) -> bool {
+    pub(crate) fn set(&mut self, name: &str, value: f64) -> bool {
         if name == "on_start" {
             self.on_start = value != 0.0;
             return true;
@@ -395,15 +442,17 @@ impl FeederParams {
         }
     }
 
-    /// Check what the simulator needs: `T_v > 0`, `0 < v_min <= v_max`,
-    /// finite feeder parameters, and for every TCL `R > 0`, `g0 >= 0`,
-    /// `theta_min < theta_max`, a positive time constant `R (C + u range)`,
-    /// all finite.
+    /// Check that the parameters make physical sense: finite values, a
+    /// reference power that is never negative (`P_ref_height`, and
+    /// `P_ref_height + P_ref_step` before a step at `t_ref_step > 0`),
+    /// `T_v > 0`, `0 < v_min <= v_max`, a sane tap changer, and every TCL
+    /// as [`TclParams::check`] requires. The error names the parameter by
+    /// its FMU name (`tcl[150].C`) and, for a pair, the other one too.
     pub fn validate(&self) -> Result<(), BackendError> {
-        let bad = |name: String, value: f64, reason: &str| BackendError::InvalidValue {
+        let bad = |name: String, value: f64, reason: String| BackendError::InvalidValue {
             name,
             value,
-            reason: reason.to_string(),
+            reason,
         };
         for name in FEEDER_PARAMETER_NAMES
             .iter()
@@ -411,69 +460,72 @@ impl FeederParams {
         {
             let x = self.get(name)?;
             if !x.is_finite() {
-                return Err(bad((*name).to_string(), x, "not a finite number"));
+                return Err(bad((*name).to_string(), x, "not a finite number".into()));
             }
         }
+        if self.P_ref_height < 0.0 {
+            return Err(bad(
+                "P_ref_height".into(),
+                self.P_ref_height,
+                "a reference power cannot be negative".into(),
+            ));
+        }
+        let before_step = self.P_ref_height + self.P_ref_step;
+        if self.t_ref_step > 0.0 && before_step < 0.0 {
+            return Err(bad(
+                "P_ref_step".into(),
+                self.P_ref_step,
+                format!(
+                    "the reference power before t_ref_step, P_ref_height + P_ref_step = {before_step}, cannot be negative"
+                ),
+            ));
+        }
         if self.T_v <= 0.0 {
-            return Err(bad("T_v".into(), self.T_v, "must be > 0"));
+            return Err(bad("T_v".into(), self.T_v, "must be > 0".into()));
         }
         if self.v_min <= 0.0 {
-            return Err(bad("v_min".into(), self.v_min, "must be > 0"));
+            return Err(bad("v_min".into(), self.v_min, "must be > 0".into()));
         }
         if self.v_max < self.v_min {
-            return Err(bad("v_max".into(), self.v_max, "must be >= v_min"));
+            return Err(bad(
+                "v_max".into(),
+                self.v_max,
+                format!("must be >= v_min = {}", self.v_min),
+            ));
         }
         if self.tap_step < 0.0 {
-            return Err(bad("tap_step".into(), self.tap_step, "must be >= 0"));
+            return Err(bad("tap_step".into(), self.tap_step, "must be >= 0".into()));
         }
         if self.tap_delay < 0.0 {
-            return Err(bad("tap_delay".into(), self.tap_delay, "must be >= 0"));
+            return Err(bad(
+                "tap_delay".into(),
+                self.tap_delay,
+                "must be >= 0".into(),
+            ));
         }
         if self.tap_step > 0.0 && self.tap_delay <= 0.0 {
             return Err(bad(
                 "tap_delay".into(),
                 self.tap_delay,
-                "a tap changer needs a delay > 0 (without one a high gain makes it hunt between taps at one instant)",
+                "a tap changer needs a delay > 0 (without one a high gain makes it hunt between taps at one instant)".into(),
             ));
         }
         if self.tap_step > 0.0 && !(self.v_min <= 1.0 && 1.0 <= self.v_max) {
             return Err(bad(
                 "tap_step".into(),
                 self.tap_step,
-                "a tap changer starts at v = 1, so it needs v_min <= 1 <= v_max",
+                "a tap changer starts at v = 1, so it needs v_min <= 1 <= v_max".into(),
             ));
         }
         if self.tap_step > 0.0 && (self.v_max - self.v_min) / self.tap_step > 1e6 {
             return Err(bad(
                 "tap_step".into(),
                 self.tap_step,
-                "more than a million taps between v_min and v_max",
+                "more than a million taps between v_min and v_max".into(),
             ));
         }
         for (i, t) in self.tcls.iter().enumerate() {
-            let name = |p: &str| format!("tcl[{}].{p}", i + 1);
-            for p in TCL_PARAMETER_NAMES {
-                let x = t.get(p).unwrap_or(0.0);
-                if !x.is_finite() {
-                    return Err(bad(name(p), x, "not a finite number"));
-                }
-            }
-            if t.R <= 0.0 {
-                return Err(bad(name("R"), t.R, "must be > 0"));
-            }
-            if t.g0 < 0.0 {
-                return Err(bad(name("g0"), t.g0, "must be >= 0"));
-            }
-            if t.theta_max <= t.theta_min {
-                return Err(bad(name("theta_max"), t.theta_max, "must be > theta_min"));
-            }
-            if !(t.tau() > 0.0 && t.tau().is_finite()) {
-                return Err(bad(
-                    name("C"),
-                    t.C,
-                    "the time constant R * (C + u * range) must be positive",
-                ));
-            }
+            t.check(i + 1)?;
         }
         Ok(())
     }
@@ -630,6 +682,30 @@ mod tests {
             ..FeederParams::default()
         };
         assert!(p.validate().is_err());
+        let e = FeederParams::default()
+            .constant_rpl(-1.2)
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`P_ref_height`") && e.contains("negative"),
+            "{e}"
+        );
+        let e = FeederParams::default()
+            .step_down(-0.1, 1.1, 100.0)
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`P_ref_step`") && e.contains("before t_ref_step"),
+            "{e}"
+        );
+        for (field, value) in [("C", 0.0), ("g0", 0.0), ("u", 1.5), ("range", -1.0)] {
+            let mut p = FeederParams::new(200);
+            p.set(&format!("tcl[150].{field}"), value).unwrap();
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains(&format!("`tcl[150].{field}`")), "{field}: {e}");
+        }
     }
 
     #[test]

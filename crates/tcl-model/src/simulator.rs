@@ -18,6 +18,7 @@ use simulator::{
 };
 
 use crate::backend::BackendError;
+use crate::checks::FeederChecks;
 use crate::feeder::Feeder;
 use crate::params::{
     FeederParams, FEEDER_PARAMETER_NAMES, TAP_CHANGER_PARAMETER_NAMES, TCL_PARAMETER_NAMES,
@@ -70,7 +71,8 @@ fn var(
     }
 }
 
-fn to_sim(e: BackendError) -> SimError {
+/// A backend's error in the simulator interface's terms.
+pub(crate) fn to_sim(e: BackendError) -> SimError {
     match e {
         BackendError::InvalidValue {
             name,
@@ -340,6 +342,16 @@ impl Simulator for NativeFeeder {
             None => self.snapshot = Some(Box::new(self.feeder.clone())),
         }
         Ok(())
+    }
+
+    /// The feeder's physical checks ([`FeederParams::validate`]) over
+    /// this model's start values; [`Simulator::initialize`] applies the
+    /// same checks to what was set.
+    fn check_parameters(&self, values: &[(VarId, f64)]) -> Result<(), SimError> {
+        match FeederChecks::of(&self.vars) {
+            Some(checks) => checks.check(&self.vars, values),
+            None => Ok(()),
+        }
     }
 
     fn restore_snapshot(&mut self) -> Result<(), SimError> {
