@@ -77,6 +77,7 @@ pub mod file_name;
 #[cfg(test)]
 pub(crate) mod mock;
 pub mod output;
+pub(crate) mod parameter_check;
 pub mod plot;
 pub mod qlearn;
 pub mod seed;
