@@ -11,9 +11,14 @@
 //!
 //! Row times are compared with a relative tolerance of 1e-9, so a row at
 //! `t = 3` applies at a communication point computed as `2.9999999999999996`.
+//!
+//! Every cell is a finite number (`true`/`false` read as 1/0); NaN,
+//! infinities and numbers that overflow (`1e400`) are refused naming the
+//! line and column. A file is read as a regular file of at most
+//! [`infile::INPUT_TABLE`] bytes.
 
 use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// How table values apply between rows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -28,8 +33,12 @@ pub enum Interpolation {
 /// A table of input values over time (see the module docs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct InputTable {
+    /// Where the table comes from (a file name), for messages.
+    source_name: String,
     names: Vec<String>,
     times: Vec<f64>,
+    /// 1-based line of each row in its source (the header is line 1).
+    lines: Vec<usize>,
     /// Row-major, `names.len()` values per row.
     values: Vec<f64>,
 }
@@ -38,15 +47,9 @@ pub struct InputTable {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum InputError {
-    /// The file cannot be read.
-    #[error("reading {}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The cause.
-        #[source]
-        source: std::io::Error,
-    },
+    /// The file cannot be read (missing, not a regular file, too large).
+    #[error(transparent)]
+    File(#[from] infile::InputFileError),
     /// The CSV reader failed (bad quoting, bad UTF-8, ...).
     #[error("{source_name}: {message}")]
     Csv {
@@ -82,6 +85,18 @@ pub enum InputError {
     /// A cell is not a number.
     #[error("{source_name}: line {line}, column '{column}': `{text}` is not a number")]
     NotANumber {
+        /// Where the table comes from.
+        source_name: String,
+        /// 1-based line in the file (the header is line 1).
+        line: usize,
+        /// The column name.
+        column: String,
+        /// The cell.
+        text: String,
+    },
+    /// A value is NaN or infinite (or too large to be a finite `f64`).
+    #[error("{source_name}: line {line}, column '{column}': `{text}` is not a finite number")]
+    NotFinite {
         /// Where the table comes from.
         source_name: String,
         /// 1-based line in the file (the header is line 1).
@@ -142,7 +157,9 @@ impl InputTable {
         let source_name = "input table".to_string();
         check_names(&source_name, &names)?;
         let mut table = InputTable {
+            source_name,
             times: Vec::with_capacity(rows.len()),
+            lines: Vec::with_capacity(rows.len()),
             values: Vec::with_capacity(rows.len() * names.len()),
             names,
         };
@@ -150,33 +167,38 @@ impl InputTable {
             let line = k + 2;
             if values.len() != table.names.len() {
                 return Err(InputError::WrongLength {
-                    source_name,
+                    source_name: table.source_name,
                     line,
                     expected: table.names.len() + 1,
                     found: values.len() + 1,
                 });
             }
-            table.push_row(&source_name, line, t, &format!("{t}"), &values)?;
+            if let Some(j) = values.iter().position(|x| !x.is_finite()) {
+                return Err(InputError::NotFinite {
+                    source_name: table.source_name,
+                    line,
+                    column: table.names[j].clone(),
+                    text: format!("{}", values[j]),
+                });
+            }
+            table.push_row(line, t, &format!("{t}"), &values)?;
         }
-        table.finish(source_name)
+        table.finish()
     }
 
     /// Reads a CSV file (see the module docs for the conventions).
     pub fn from_csv_path(path: &Path) -> Result<InputTable, InputError> {
-        let file = std::fs::File::open(path).map_err(|source| InputError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_csv_reader(file, &path.display().to_string())
+        let bytes = infile::read(path, infile::INPUT_TABLE)?;
+        Self::from_csv_reader(bytes.as_slice(), &path.display().to_string())
     }
 
     /// Reads CSV text; `source_name` names it in errors.
     pub fn from_csv_reader(reader: impl Read, source_name: &str) -> Result<InputTable, InputError> {
-        let source_name = source_name.to_string();
         let csv_error = |e: csv::Error| InputError::Csv {
-            source_name: source_name.clone(),
+            source_name: source_name.to_string(),
             message: e.to_string(),
         };
+        let source_name = source_name.to_string();
         let mut csv = csv::ReaderBuilder::new()
             .has_headers(true)
             .flexible(true)
@@ -189,8 +211,10 @@ impl InputTable {
         let names: Vec<String> = header.iter().skip(1).map(str::to_string).collect();
         check_names(&source_name, &names)?;
         let mut table = InputTable {
+            source_name,
             names,
             times: Vec::new(),
+            lines: Vec::new(),
             values: Vec::new(),
         };
         let mut row = Vec::with_capacity(table.names.len());
@@ -199,7 +223,7 @@ impl InputTable {
             let line = record.position().map_or(k + 2, |p| p.line() as usize);
             if record.len() != header.len() {
                 return Err(InputError::WrongLength {
-                    source_name,
+                    source_name: table.source_name,
                     line,
                     expected: header.len(),
                     found: record.len(),
@@ -207,28 +231,48 @@ impl InputTable {
             }
             let time_text = &record[0];
             let t = parse_cell(time_text).ok_or_else(|| InputError::NotANumber {
-                source_name: source_name.clone(),
+                source_name: table.source_name.clone(),
                 line,
                 column: header[0].to_string(),
                 text: time_text.to_string(),
             })?;
             row.clear();
             for (j, cell) in record.iter().enumerate().skip(1) {
-                row.push(parse_cell(cell).ok_or_else(|| InputError::NotANumber {
-                    source_name: source_name.clone(),
-                    line,
-                    column: header[j].to_string(),
-                    text: cell.to_string(),
-                })?);
+                let bad = |finite: bool| {
+                    let (source_name, column, text) = (
+                        table.source_name.clone(),
+                        header[j].to_string(),
+                        cell.to_string(),
+                    );
+                    if finite {
+                        InputError::NotANumber {
+                            source_name,
+                            line,
+                            column,
+                            text,
+                        }
+                    } else {
+                        InputError::NotFinite {
+                            source_name,
+                            line,
+                            column,
+                            text,
+                        }
+                    }
+                };
+                match parse_cell(cell) {
+                    Some(x) if x.is_finite() => row.push(x),
+                    Some(_) => return Err(bad(false)),
+                    None => return Err(bad(true)),
+                }
             }
-            table.push_row(&source_name, line, t, time_text, &row)?;
+            table.push_row(line, t, time_text, &row)?;
         }
-        table.finish(source_name)
+        table.finish()
     }
 
     fn push_row(
         &mut self,
-        source_name: &str,
         line: usize,
         t: f64,
         time_text: &str,
@@ -236,7 +280,7 @@ impl InputTable {
     ) -> Result<(), InputError> {
         if !t.is_finite() {
             return Err(InputError::BadTime {
-                source_name: source_name.to_string(),
+                source_name: self.source_name.clone(),
                 line,
                 text: time_text.to_string(),
             });
@@ -244,7 +288,7 @@ impl InputTable {
         if let Some(&previous) = self.times.last() {
             if t < previous {
                 return Err(InputError::TimeGoesBackwards {
-                    source_name: source_name.to_string(),
+                    source_name: self.source_name.clone(),
                     line,
                     time: t,
                     previous,
@@ -252,16 +296,29 @@ impl InputTable {
             }
         }
         self.times.push(t);
+        self.lines.push(line);
         self.values.extend_from_slice(values);
         Ok(())
     }
 
-    fn finish(self, source_name: String) -> Result<InputTable, InputError> {
+    fn finish(self) -> Result<InputTable, InputError> {
         if self.times.is_empty() {
-            Err(InputError::Empty { source_name })
+            Err(InputError::Empty {
+                source_name: self.source_name,
+            })
         } else {
             Ok(self)
         }
+    }
+
+    /// Where the table comes from (its file name), as errors name it.
+    pub fn source_name(&self) -> &str {
+        &self.source_name
+    }
+
+    /// The 1-based line of row `row` in the table's source.
+    pub fn line(&self, row: usize) -> usize {
+        self.lines[row]
     }
 
     /// The value columns' names (the time column excluded).
@@ -284,7 +341,8 @@ impl InputTable {
         self.times.is_empty()
     }
 
-    fn cell(&self, row: usize, column: usize) -> f64 {
+    /// The value of `column` in row `row`.
+    pub fn cell(&self, row: usize, column: usize) -> f64 {
         self.values[row * self.names.len() + column]
     }
 
@@ -394,5 +452,44 @@ mod tests {
         assert_eq!(text(csv("time,k\n")), "in.csv: the table has no rows");
         assert!(text(csv("time\n0\n")).contains("at least one input column"));
         assert!(InputTable::new(vec!["a".into()], vec![(f64::INFINITY, vec![1.0])]).is_err());
+    }
+
+    #[test]
+    fn nan_infinite_and_overflowing_cells_are_refused_naming_line_and_column() {
+        for cell in ["nan", "NaN", "inf", "-inf", "1e400"] {
+            assert_eq!(
+                csv(&format!("time,k\n0,1\n1,{cell}\n"))
+                    .unwrap_err()
+                    .to_string(),
+                format!("in.csv: line 3, column 'k': `{cell}` is not a finite number")
+            );
+        }
+        assert!(csv("time,k\n1e400,1\n").is_err());
+        let e = InputTable::new(vec!["a".into()], vec![(0.0, vec![f64::NAN])]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "input table: line 2, column 'a': `NaN` is not a finite number"
+        );
+    }
+
+    #[test]
+    fn a_fifo_is_refused_as_an_input_file_without_blocking() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("in.csv");
+        let ok = std::process::Command::new("mkfifo")
+            .arg(&p)
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+        let e = InputTable::from_csv_path(&p).unwrap_err();
+        assert!(e.to_string().contains("is a FIFO (named pipe)"), "{e}");
+    }
+
+    #[test]
+    fn rows_keep_their_lines_for_later_messages() {
+        let t = csv("time,k\n0,1\n1,2\n").unwrap();
+        assert_eq!(t.source_name(), "in.csv");
+        assert_eq!((t.line(0), t.line(1)), (2, 3));
     }
 }

@@ -6,7 +6,7 @@ use std::fmt;
 use crate::error::Fmi2Error;
 use crate::instance::{Instance, InterfaceKind};
 use crate::model_description::{
-    ModelDescription, ScalarVariable, SimpleTypeKind, VariableKind, VariableType,
+    EnumerationItem, ModelDescription, ScalarVariable, SimpleTypeKind, VariableKind, VariableType,
 };
 
 /// The value of one variable, of one of the four FMI 2.0 access types
@@ -24,83 +24,95 @@ pub enum Value {
 }
 
 impl Value {
-    /// Reads `text` as a value of `variable`, by its type: a number for
-    /// Real; an integer for Integer; an integer or an item name (from the
-    /// variable's declared type in `md`) for Enumeration; `true`/`false`/
-    /// `1`/`0` for Boolean; the text itself for String.
+    /// Reads `text` as a value of `variable`, by its type: a finite number
+    /// for Real; an integer for Integer; the value or the name of one of
+    /// its items (from the variable's declared type in `md`) for
+    /// Enumeration; `true`/`false`/`1`/`0` for Boolean; the text itself for
+    /// String.
     pub fn parse(
         text: &str,
         variable: &ScalarVariable,
         md: &ModelDescription,
     ) -> Result<Value, ValueError> {
         let trimmed = text.trim();
-        let bad = |expected: &'static str| ValueError {
+        let bad = |expected: String| ValueError {
             variable: variable.name.clone(),
             variable_type: variable.variable_type(),
             text: text.to_string(),
             expected,
         };
         match &variable.kind {
-            VariableKind::Real(_) => trimmed
-                .parse::<f64>()
-                .map(Value::Real)
-                .map_err(|_| bad("a number")),
+            VariableKind::Real(_) => match trimmed.parse::<f64>() {
+                Ok(x) if x.is_finite() => Ok(Value::Real(x)),
+                Ok(_) => Err(bad("a finite number".into())),
+                Err(_) => Err(bad("a number".into())),
+            },
             VariableKind::Integer(_) => parse_integer(trimmed)
                 .map(Value::Integer)
-                .ok_or_else(|| bad("an integer")),
-            VariableKind::Enumeration(e) => {
-                if let Some(i) = parse_integer(trimmed) {
-                    return Ok(Value::Integer(i));
-                }
-                let items = md
-                    .type_definitions
-                    .iter()
-                    .find(|t| t.name == e.declared_type)
-                    .and_then(|t| match &t.kind {
-                        SimpleTypeKind::Enumeration { items, .. } => Some(items),
-                        _ => None,
-                    });
-                items
-                    .and_then(|items| items.iter().find(|item| item.name == trimmed))
-                    .map(|item| Value::Integer(item.value))
-                    .ok_or_else(|| bad("an integer or an item name of its enumeration"))
+                .ok_or_else(|| bad("an integer".into())),
+            VariableKind::Enumeration(_) => {
+                let items = enumeration_items(variable, md);
+                let found = match parse_integer(trimmed) {
+                    Some(i) => match items {
+                        // A type the model description does not declare
+                        // is reported by `fmu validate`; the value is
+                        // passed on as given.
+                        None => Some(i),
+                        Some(items) => items.iter().find(|it| it.value == i).map(|it| it.value),
+                    },
+                    None => items
+                        .and_then(|items| items.iter().find(|it| it.name == trimmed))
+                        .map(|it| it.value),
+                };
+                found
+                    .map(Value::Integer)
+                    .ok_or_else(|| bad(expected_item(items, true)))
             }
             VariableKind::Boolean(_) => match trimmed {
                 "true" | "1" | "1.0" => Ok(Value::Boolean(true)),
                 "false" | "0" | "0.0" => Ok(Value::Boolean(false)),
-                _ => Err(bad("true, false, 1 or 0")),
+                _ => Err(bad("true, false, 1 or 0".into())),
             },
             VariableKind::String(_) => Ok(Value::String(text.to_string())),
         }
     }
 
-    /// A number as a value of a variable of type `variable_type` (a cell of
-    /// an input table): Integer and Enumeration need an integral value in
-    /// range, Boolean is `x != 0`; String is not a number.
-    pub fn from_number(x: f64, variable: &ScalarVariable) -> Result<Value, ValueError> {
-        let bad = |expected: &'static str| ValueError {
+    /// A number as a value of `variable` (a cell of an input table): Real
+    /// needs a finite number, Integer an integral value in range,
+    /// Enumeration the value of one of its items (from `md`), Boolean 0 or
+    /// 1; String is not a number.
+    pub fn from_number(
+        x: f64,
+        variable: &ScalarVariable,
+        md: &ModelDescription,
+    ) -> Result<Value, ValueError> {
+        let bad = |expected: String| ValueError {
             variable: variable.name.clone(),
             variable_type: variable.variable_type(),
             text: format!("{x}"),
             expected,
         };
+        let integral = x.fract() == 0.0 && x >= f64::from(i32::MIN) && x <= f64::from(i32::MAX);
         match variable.variable_type() {
-            VariableType::Real => Ok(Value::Real(x)),
-            VariableType::Integer | VariableType::Enumeration => {
-                if x.fract() == 0.0 && x >= f64::from(i32::MIN) && x <= f64::from(i32::MAX) {
+            VariableType::Real if x.is_finite() => Ok(Value::Real(x)),
+            VariableType::Real => Err(bad("a finite number".into())),
+            VariableType::Integer if integral => Ok(Value::Integer(x as i32)),
+            VariableType::Integer => Err(bad("an integer".into())),
+            VariableType::Enumeration => {
+                let items = enumeration_items(variable, md);
+                let known = |i: i32| items.is_none_or(|items| items.iter().any(|it| it.value == i));
+                if integral && known(x as i32) {
                     Ok(Value::Integer(x as i32))
                 } else {
-                    Err(bad("an integer"))
+                    Err(bad(expected_item(items, false)))
                 }
             }
-            VariableType::Boolean => {
-                if x.is_nan() {
-                    Err(bad("a number (0 for false, anything else for true)"))
-                } else {
-                    Ok(Value::Boolean(x != 0.0))
-                }
-            }
-            VariableType::String => Err(bad("text (String variables cannot come from a number)")),
+            VariableType::Boolean if x == 0.0 => Ok(Value::Boolean(false)),
+            VariableType::Boolean if x == 1.0 => Ok(Value::Boolean(true)),
+            VariableType::Boolean => Err(bad("0 (false) or 1 (true)".into())),
+            VariableType::String => Err(bad(
+                "text (String variables cannot come from a number)".into()
+            )),
         }
     }
 
@@ -139,6 +151,44 @@ impl fmt::Display for Value {
     }
 }
 
+/// The items of an Enumeration variable's declared type (`None` when `md`
+/// does not declare it).
+fn enumeration_items<'a>(
+    variable: &ScalarVariable,
+    md: &'a ModelDescription,
+) -> Option<&'a [EnumerationItem]> {
+    let VariableKind::Enumeration(e) = &variable.kind else {
+        return None;
+    };
+    md.type_definitions
+        .iter()
+        .find(|t| t.name == e.declared_type)
+        .and_then(|t| match &t.kind {
+            SimpleTypeKind::Enumeration { items, .. } => Some(items.as_slice()),
+            _ => None,
+        })
+}
+
+/// What an Enumeration accepts, its items listed (`1 (red), 2 (green)`);
+/// `by_name`: text, which may also name the item.
+fn expected_item(items: Option<&[EnumerationItem]>, by_name: bool) -> String {
+    match items {
+        Some(items) if !items.is_empty() => {
+            let listed: Vec<String> = items
+                .iter()
+                .map(|it| format!("{} ({})", it.value, it.name))
+                .collect();
+            let what = if by_name {
+                "the value or the name of one of its items"
+            } else {
+                "one of its items"
+            };
+            format!("{what}: {}", listed.join(", "))
+        }
+        _ => "an integer or an item name of its enumeration".into(),
+    }
+}
+
 fn parse_integer(text: &str) -> Option<i32> {
     text.parse::<i32>().ok().or_else(|| {
         // "2.0" is an integer written by a tool that only writes floats.
@@ -159,7 +209,7 @@ pub struct ValueError {
     /// The text given.
     pub text: String,
     /// What would have been accepted.
-    pub expected: &'static str,
+    pub expected: String,
 }
 
 impl<K: InterfaceKind> Instance<K> {
@@ -242,20 +292,51 @@ mod tests {
         assert!(parse("e", "blue")
             .unwrap_err()
             .to_string()
-            .contains("item name"));
+            .contains("name of one of its items: 1 (red), 2 (green)"));
         assert!(parse("b", "yes").is_err());
         assert!(parse("r", "one").is_err());
         assert!(parse("i", "3000000000").is_err());
     }
 
     #[test]
+    fn non_finite_reals_enumeration_values_outside_the_items_and_boolean_2_are_refused() {
+        for text in ["nan", "NaN", "inf", "-inf", "1e400"] {
+            assert_eq!(
+                parse("r", text).unwrap_err().to_string(),
+                format!("variable 'r' is Real: cannot read `{text}` as a finite number")
+            );
+        }
+        assert_eq!(
+            parse("e", "7").unwrap_err().to_string(),
+            "variable 'e' is Enumeration: cannot read `7` as the value or the name of one of its \
+             items: 1 (red), 2 (green)"
+        );
+        assert!(parse("e", "0").is_err());
+        assert!(parse("b", "2").is_err());
+    }
+
+    #[test]
     fn numbers_from_tables_follow_the_variable_type() {
         let md = md();
         let var = |n: &str| md.model_variables.iter().find(|v| v.name == n).unwrap();
-        assert_eq!(Value::from_number(2.0, var("i")), Ok(Value::Integer(2)));
-        assert!(Value::from_number(2.5, var("i")).is_err());
-        assert_eq!(Value::from_number(0.0, var("b")), Ok(Value::Boolean(false)));
-        assert!(Value::from_number(1.0, var("s")).is_err());
+        let from = |x: f64, n: &str| Value::from_number(x, var(n), &md);
+        assert_eq!(from(2.0, "i"), Ok(Value::Integer(2)));
+        assert!(from(2.5, "i").is_err());
+        assert_eq!(from(0.0, "b"), Ok(Value::Boolean(false)));
+        assert_eq!(from(1.0, "b"), Ok(Value::Boolean(true)));
+        assert!(from(1.0, "s").is_err());
+        assert_eq!(from(2.0, "e"), Ok(Value::Integer(2)));
+        assert!(from(3.0, "e")
+            .unwrap_err()
+            .to_string()
+            .contains("1 (red), 2 (green)"));
+        assert_eq!(
+            from(2.0, "b").unwrap_err().to_string(),
+            "variable 'b' is Boolean: cannot read `2` as 0 (false) or 1 (true)"
+        );
+        assert!(from(f64::NAN, "r").is_err());
+        assert!(from(f64::INFINITY, "r").is_err());
+        assert!(from(f64::NAN, "b").is_err());
     }
 
     #[test]

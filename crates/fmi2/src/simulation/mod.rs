@@ -230,6 +230,20 @@ pub enum SimulationError {
     /// An input table is unusable.
     #[error(transparent)]
     Input(#[from] InputError),
+    /// A cell of an input table is not a value of its column's variable
+    /// (an Enumeration value outside its items, a Boolean other than 0/1).
+    #[error("{source_name}: line {line}, column '{column}'")]
+    InputCell {
+        /// Where the table comes from.
+        source_name: String,
+        /// 1-based line.
+        line: usize,
+        /// The column (the variable's name).
+        column: String,
+        /// What is wrong with the value.
+        #[source]
+        source: Box<ValueError>,
+    },
     /// Times, steps or tolerances that make no sense.
     #[error("{0}")]
     InvalidOptions(String),

@@ -93,6 +93,19 @@ pub(crate) struct InputColumn {
     pub interpolation: Interpolation,
 }
 
+impl InputColumn {
+    /// A held cell of this column as a value of its variable. The plan has
+    /// checked every cell against the variable ([`check_cells`]), and a held
+    /// value is always one of them.
+    pub(crate) fn value_of(&self, x: f64) -> Value {
+        match self.variable.variable_type() {
+            VariableType::Integer | VariableType::Enumeration => Value::Integer(x as i32),
+            VariableType::Boolean => Value::Boolean(x != 0.0),
+            VariableType::Real | VariableType::String => Value::Real(x),
+        }
+    }
+}
+
 /// A resolved run: what [`super::simulate_streaming`] will do, known before
 /// the FMU is instantiated ([`SimulationPlan::new`] never loads anything).
 #[derive(Debug, Clone)]
@@ -241,6 +254,7 @@ impl SimulationPlan {
                         },
                     });
                 }
+                check_cells(table, &bound, md)?;
                 Some((table.clone(), bound))
             }
         };
@@ -281,6 +295,32 @@ impl SimulationPlan {
     pub(crate) fn records_after(&self, i: u64) -> bool {
         (i + 1).is_multiple_of(self.record_every) || i + 1 == self.grid.n_steps
     }
+}
+
+/// Every cell of the Integer, Enumeration and Boolean columns is a value
+/// of its variable (Real cells are finite numbers, checked by the table),
+/// so that a bad cell is refused before the run, naming its line.
+fn check_cells(
+    table: &InputTable,
+    columns: &[InputColumn],
+    md: &ModelDescription,
+) -> Result<(), SimulationError> {
+    for c in columns {
+        if c.variable.variable_type() == VariableType::Real {
+            continue;
+        }
+        for row in 0..table.len() {
+            Value::from_number(table.cell(row, c.column), &c.variable, md).map_err(|source| {
+                SimulationError::InputCell {
+                    source_name: table.source_name().to_string(),
+                    line: table.line(row),
+                    column: c.variable.name.clone(),
+                    source: Box::new(source),
+                }
+            })?;
+        }
+    }
+    Ok(())
 }
 
 fn not_settable(v: &ScalarVariable, what: &'static str, when: &'static str) -> SimulationError {
@@ -387,6 +427,12 @@ fn time_grid(
         ));
     }
     let span = stop - start;
+    if let Some(interval) = o.output_interval.filter(|h| !(h.is_finite() && *h > 0.0)) {
+        // Checked here too: it is the step when no step is given.
+        return invalid(format!(
+            "the output interval must be a positive number, not {interval}"
+        ));
+    }
     let step = match (o.step_size, o.output_interval) {
         (Some(h), _) => h,
         (None, Some(h)) => h,
@@ -615,6 +661,55 @@ mod tests {
     }
 
     #[test]
+    fn table_cells_outside_an_enumeration_or_a_boolean_are_refused_naming_line_and_column() {
+        let m = ModelDescription::parse_str(
+            r#"<fmiModelDescription fmiVersion="2.0" modelName="m" guid="g">
+  <CoSimulation modelIdentifier="m"/>
+  <TypeDefinitions><SimpleType name="Mode"><Enumeration><Item name="off" value="1"/><Item name="on" value="2"/></Enumeration></SimpleType></TypeDefinitions>
+  <ModelVariables>
+    <ScalarVariable name="mode" valueReference="0" causality="input" variability="discrete"><Enumeration declaredType="Mode" start="1"/></ScalarVariable>
+    <ScalarVariable name="b" valueReference="0" causality="input" variability="discrete"><Boolean start="false"/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure/>
+</fmiModelDescription>"#,
+        )
+        .unwrap();
+        let with_table = |text: &str| {
+            let table = InputTable::from_csv_reader(text.as_bytes(), "in.csv").unwrap();
+            plan(
+                &m,
+                SimulationOptions {
+                    inputs: Some(table),
+                    ..Default::default()
+                },
+            )
+        };
+        with_table("time,mode,b\n0,1,0\n1,2,1\n").unwrap();
+        let chain = |e: SimulationError| {
+            let source = std::error::Error::source(&e).map(|s| s.to_string());
+            format!("{e}: {}", source.unwrap_or_default())
+        };
+        assert_eq!(
+            chain(with_table("time,mode,b\n0,1,0\n1,3,1\n").unwrap_err()),
+            "in.csv: line 3, column 'mode': variable 'mode' is Enumeration: cannot read `3` as \
+             one of its items: 1 (off), 2 (on)"
+        );
+        assert_eq!(
+            chain(with_table("time,mode,b\n0,1,2\n").unwrap_err()),
+            "in.csv: line 2, column 'b': variable 'b' is Boolean: cannot read `2` as 0 (false) \
+             or 1 (true)"
+        );
+        let nan = plan(
+            &m,
+            SimulationOptions {
+                start_values: vec![("mode".into(), "7".into())],
+                ..Default::default()
+            },
+        );
+        assert!(nan.unwrap_err().to_string().contains("one of its items"));
+    }
+
+    #[test]
     fn names_values_and_phases_are_checked_before_anything_runs() {
         let m = md("", true);
         let o = |f: fn(&mut SimulationOptions)| {
@@ -638,6 +733,12 @@ mod tests {
             o.constant_inputs = vec![("u".into(), "2".into())];
         });
         assert!(twice.contains("'u'") && twice.contains("twice"), "{twice}");
+        assert!(o(|o| o.start_values = vec![("p".into(), "nan".into())])
+            .contains("cannot read `nan` as a finite number"));
+        assert!(
+            o(|o| o.constant_inputs = vec![("u".into(), "1e400".into())])
+                .contains("cannot read `1e400` as a finite number")
+        );
         assert!(o(|o| o.stop_time = Some(f64::NAN)).contains("finite"));
         assert!(o(|o| o.step_size = Some(0.0)).contains("positive"));
         let p = plan(

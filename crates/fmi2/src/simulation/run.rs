@@ -161,8 +161,7 @@ impl<'a> InputWriter<'a> {
         }
         for c in &self.other {
             let x = self.table.value_at(c.column, t, c.interpolation);
-            let value = Value::from_number(x, &c.variable)?;
-            inst.set_value(&c.variable.name, &value)?;
+            inst.set_value(&c.variable.name, &c.value_of(x))?;
         }
         Ok(())
     }
