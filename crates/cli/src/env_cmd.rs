@@ -39,8 +39,7 @@ pub struct CheckArgs {
 
 /// Read and parse an environment file (unknown keys are errors).
 pub fn load(path: &Path) -> Result<(String, EnvSpec)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = infile::read_to_string(path, infile::SETTINGS)?;
     let spec = EnvSpec::from_toml(&text)
         .with_context(|| format!("{}: not a valid environment file", path.display()))?;
     Ok((text, spec))

@@ -253,8 +253,7 @@ pub fn feeder_model(
 fn resolve_config<C: Serialize + DeserializeOwned + Default>(args: &ExperimentArgs) -> Result<C> {
     let value: toml::Value = match &args.config {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
+            let text = infile::read_to_string(path, infile::SETTINGS)?;
             // Parse into the typed config first so unknown fields are reported.
             let typed: C = toml::from_str(&text)
                 .with_context(|| format!("{}: invalid config", path.display()))?;

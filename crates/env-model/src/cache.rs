@@ -66,11 +66,7 @@ pub fn cached_export_with(
     exporter_id: &[u8],
     quiet: bool,
 ) -> Result<PathBuf, ModelError> {
-    let text = std::fs::read(source).map_err(|e| ModelError::Io {
-        what: "reading",
-        path: source.to_path_buf(),
-        source: e,
-    })?;
+    let text = infile::read(source, infile::MODELICA_SOURCE)?;
     let mut h = Sha256::new();
     h.update(&text);
     h.update(class.as_bytes());

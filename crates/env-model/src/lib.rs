@@ -74,6 +74,10 @@ pub enum ModelError {
     },
     #[error(transparent)]
     Output(#[from] outfile::OutputError),
+    /// A source (environment file, Modelica file) is missing, not a
+    /// regular file or too large.
+    #[error(transparent)]
+    Input(#[from] infile::InputFileError),
     /// The caller's way of finding the feeder FMU failed.
     #[error(transparent)]
     FeederFmu(Box<dyn std::error::Error + Send + Sync>),

@@ -2,7 +2,6 @@
 //! and line, so the user can fix the source without reading exporter code.
 
 use std::fmt;
-use std::path::PathBuf;
 
 /// `file:line`, as compilers print it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -41,12 +40,13 @@ fn join_lines(lines: &[u32]) -> String {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
-    #[error("cannot read {path}: {source}")]
-    Read {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    /// The source is missing, not a regular file, too large or not text.
+    #[error(transparent)]
+    Read(#[from] infile::InputFileError),
+
+    /// The output would replace the source.
+    #[error(transparent)]
+    SameFile(#[from] infile::SameFileError),
 
     #[error("{file}: syntax error (rumoca parser):\n{message}")]
     Syntax { file: String, message: String },

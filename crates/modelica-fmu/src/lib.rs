@@ -221,10 +221,10 @@ pub fn export_with(
     out: &Path,
     options: &fmu_codegen::BuildOptions,
 ) -> Result<ExportReport, ExportError> {
-    let source = std::fs::read_to_string(mo_path).map_err(|source| ExportError::Read {
-        path: mo_path.to_path_buf(),
-        source,
-    })?;
+    // The FMU never replaces its own source (`export M.mo -o M.mo`, or a
+    // link from the output to the source).
+    infile::check_outputs(&[("the Modelica source", mo_path)], &[("the FMU", out)])?;
+    let source = infile::read_to_string(mo_path, infile::MODELICA_SOURCE)?;
     let model = load_model_with(&source, &mo_path.display().to_string(), class, structural)?;
     let build = fmu_codegen::build_fmu(&model, out, options)?;
     let count = |k: VarKind| model.variables.iter().filter(|v| v.kind == k).count();

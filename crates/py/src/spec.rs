@@ -244,13 +244,8 @@ impl PySpec {
     #[pyo3(signature = (path, fmu=None))]
     fn from_file(py: Python<'_>, path: PathBuf, fmu: Option<PathBuf>) -> PyResult<PySpec> {
         let label = path.display().to_string();
-        let text = std::fs::read_to_string(&path).map_err(|e| {
-            model_error(&ModelError::Io {
-                what: "reading",
-                path: path.clone(),
-                source: e,
-            })
-        })?;
+        let text = infile::read_to_string(&path, infile::SETTINGS)
+            .map_err(|e| model_error(&ModelError::from(e)))?;
         let spec = EnvSpec::from_toml(&text)
             .map_err(|e| config_error(format!("{label}: not a valid environment file: {e}")))?;
         Self::resolve(py, spec, label, &env_model::base_dir(&path), fmu)
