@@ -6,10 +6,11 @@ mod experiments;
 mod feeder;
 mod fmu_cmd;
 mod isolation;
+mod run_size;
 mod simulate;
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -63,7 +64,7 @@ fn main() -> std::process::ExitCode {
     {
         return fmu_worker::worker_main(args);
     }
-    let cli = Cli::parse();
+    let cli = parse_cli();
     let level = match cli.verbose {
         0 => "warn",
         1 => "info",
@@ -86,6 +87,29 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// The command line, every option that takes a value accepting one that
+/// looks like a negative number (`--step -0.1`): the command's own check
+/// then says what is wrong with it ("--step must be a positive number, got
+/// -0.1") instead of clap's "unexpected argument '-0' found".
+fn parse_cli() -> Cli {
+    fn negative_numbers_as_values(cmd: clap::Command) -> clap::Command {
+        cmd.mut_args(|a| {
+            if !a.get_action().takes_values() {
+                a
+            } else if a.get_value_parser().type_id() == std::any::TypeId::of::<f64>() {
+                // clap's negative numbers leave out `-1e-6`: a real number
+                // option takes whatever follows it, and parses it.
+                a.allow_hyphen_values(true)
+            } else {
+                a.allow_negative_numbers(true)
+            }
+        })
+        .mut_subcommands(negative_numbers_as_values)
+    }
+    let matches = negative_numbers_as_values(Cli::command()).get_matches();
+    Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
 }
 
 fn run(command: Command) -> Result<()> {
@@ -125,7 +149,6 @@ pub(crate) fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
 }
 
-/// Parse `NAME=VALUE`.
 /// `--interface me|cs`: which FMI interface of an FMU to drive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum InterfaceArg {
@@ -144,6 +167,7 @@ impl InterfaceArg {
     }
 }
 
+/// Parse `NAME=VALUE`.
 pub(crate) fn parse_assignment(s: &str) -> Result<(String, String), String> {
     let (name, value) = s
         .split_once('=')
@@ -152,12 +176,6 @@ pub(crate) fn parse_assignment(s: &str) -> Result<(String, String), String> {
         return Err(format!("empty name in `{s}`"));
     }
     Ok((name.trim().to_string(), value.trim().to_string()))
-}
-
-/// Write a file atomically (temporary sibling + rename; special files are
-/// refused, never replaced).
-pub(crate) fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    Ok(outfile::write_atomic(path, bytes)?)
 }
 
 #[cfg(test)]

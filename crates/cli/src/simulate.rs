@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use fmu_backend::FmuBackend;
+use outfile::AtomicFile;
 use tcl_model::{Backend, BackendError, Feeder, FeederParams};
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
@@ -46,7 +47,7 @@ pub struct SimulateArgs {
     /// Constant controller gain k_in.
     #[arg(long, conflicts_with = "k_schedule")]
     pub k: Option<f64>,
-    /// CSV with columns `time,k_in` (zero-order hold: the row with the latest time <= t applies).
+    /// CSV with the columns `time,k_in` (zero-order hold: the row with the latest time <= t applies).
     #[arg(long)]
     pub k_schedule: Option<PathBuf>,
     /// Draw every tcl[N].u from U[0, 1) with --seed.
@@ -60,6 +61,11 @@ pub struct SimulateArgs {
     /// Also write theta_1..n and on_1..n.
     #[arg(long)]
     pub with_temperatures: bool,
+    /// Run even when the run's size (steps, CSV bytes) looks absurd.
+    #[arg(long)]
+    pub force: bool,
+    /// Output CSV (streamed to a hidden temporary file, renamed into place
+    /// when the run completes).
     #[arg(long)]
     pub out: PathBuf,
 }
@@ -102,18 +108,6 @@ impl AnyBackend {
     }
 }
 
-/// Open the FMU for `--backend fmu`: the given path, or the project's feeder.
-pub fn open_fmu(kind: BackendKind, path: Option<&Path>, quiet: bool) -> Result<Option<fmi2::Fmu>> {
-    if kind != BackendKind::Fmu {
-        return Ok(None);
-    }
-    let path = match path {
-        Some(p) => p.to_path_buf(),
-        None => crate::feeder::ensure_feeder_fmu(quiet)?,
-    };
-    Ok(Some(crate::cache::open_fmu(&path)?))
-}
-
 /// Zero-order-hold schedule of k_in: the second column of a CSV file whose
 /// first column is the time, through the importer's input table (the one
 /// `tclrl fmu simulate --input-file` uses).
@@ -122,16 +116,31 @@ pub struct KSchedule {
 }
 
 impl KSchedule {
-    pub fn constant(k: f64) -> Self {
-        let table = fmi2::InputTable::new(vec!["k_in".into()], vec![(0.0, vec![k])])
-            .expect("one finite row");
-        Self { table }
+    pub fn constant(k: f64) -> Result<Self> {
+        if !k.is_finite() {
+            bail!("--k must be a finite number, got {k}");
+        }
+        let table = fmi2::InputTable::new(vec!["k_in".into()], vec![(0.0, vec![k])])?;
+        Ok(Self { table })
     }
 
+    /// A schedule file: a time column and one column named `k_in` (a file
+    /// with another column would otherwise be read as k silently).
     pub fn from_csv(path: &Path) -> Result<Self> {
-        Ok(Self {
-            table: fmi2::InputTable::from_csv_path(path)?,
-        })
+        let table = fmi2::InputTable::from_csv_path(path)?;
+        if table.names() != ["k_in"] {
+            let found = table.names().join(",");
+            let hint = match table.names() {
+                [one] => did_you_mean::hint(one, ["k_in"]),
+                _ => String::new(),
+            };
+            bail!(
+                "{}: a k-schedule has a time column and one column `k_in`; its columns after the \
+                 time are `{found}`{hint}",
+                path.display()
+            );
+        }
+        Ok(Self { table })
     }
 
     /// The value in force at `t` (the first value before the first row).
@@ -140,15 +149,38 @@ impl KSchedule {
     }
 }
 
-pub fn run(args: &SimulateArgs) -> Result<()> {
-    if !crate::positive(args.step) || !crate::positive(args.stop) {
-        bail!("--stop and --step must be positive");
+/// `--stop` and `--step`: finite and positive, each named with its value.
+fn check_times(args: &SimulateArgs) -> Result<()> {
+    for (flag, x) in [("--stop", args.stop), ("--step", args.step)] {
+        if !crate::positive(x) {
+            bail!("{flag} must be a positive number, got {x}");
+        }
     }
+    Ok(())
+}
+
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    check_times(args)?;
     let schedule = match (&args.k_schedule, args.k) {
         (Some(path), _) => KSchedule::from_csv(path)?,
-        (None, k) => KSchedule::constant(k.unwrap_or(0.0)),
+        (None, k) => KSchedule::constant(k.unwrap_or(0.0))?,
     };
-    let fmu = open_fmu(args.backend, args.fmu.as_deref(), false)?;
+    let fmu_path = match (args.backend, &args.fmu) {
+        (BackendKind::Fmu, None) => Some(crate::feeder::ensure_feeder_fmu(false)?),
+        (_, fmu) => fmu.clone(),
+    };
+    let mut inputs = Vec::new();
+    if let Some(p) = &args.k_schedule {
+        inputs.push(("--k-schedule", p.as_path()));
+    }
+    if let Some(p) = &fmu_path {
+        inputs.push(("the FMU", p.as_path()));
+    }
+    infile::check_outputs(&inputs, &[("--out", args.out.as_path())])?;
+    let fmu = match (args.backend, &fmu_path) {
+        (BackendKind::Fmu, Some(p)) => Some(crate::cache::open_fmu(p)?),
+        _ => None,
+    };
     let mut any = AnyBackend::open(args.backend, fmu.as_ref(), args.tcls.map(|n| n as usize))?;
     for (name, value) in &args.set {
         let v: f64 = match value.as_str() {
@@ -156,7 +188,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             "false" => 0.0,
             s => s
                 .parse()
-                .with_context(|| format!("--set {name}={value}: not a number"))?,
+                .ok()
+                .filter(|x: &f64| x.is_finite())
+                .with_context(|| format!("--set {name}={value}: not a finite number"))?,
         };
         any.backend().set_parameter(name, v)?;
     }
@@ -174,9 +208,23 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         header.extend((1..=n).map(|i| format!("theta_{i}")));
         header.extend((1..=n).map(|i| format!("on_{i}")));
     }
-    let mut writer = csv::Writer::from_writer(Vec::new());
+    // Saturating: a span of 1e300 steps is still refused, not wrapped.
+    let n_steps = (args.stop / args.step - 1e-9).ceil() as u64;
+    crate::run_size::check(
+        &crate::run_size::RunSize {
+            start: 0.0,
+            stop: args.stop,
+            step: args.step,
+            steps: n_steps,
+            rows: n_steps.saturating_add(1),
+            columns: header.len() as u64 - 1,
+        },
+        args.force,
+        "--stop",
+        "--step",
+    )?;
+    let mut writer = csv::Writer::from_writer(AtomicFile::create(&args.out)?);
     writer.write_record(&header)?;
-    let n_steps = (args.stop / args.step - 1e-9).ceil() as usize;
     let mut t = 0.0;
     for i in 0..=n_steps {
         let y = any.backend().outputs()?;
@@ -186,7 +234,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             row.extend(theta.iter().map(|x| fmt(*x)));
             row.extend(on.iter().map(|b| u8::from(*b).to_string()));
         }
-        writer.write_record(&row)?;
+        writer
+            .write_record(&row)
+            .with_context(|| format!("writing {}", args.out.display()))?;
         if i == n_steps {
             break;
         }
@@ -196,8 +246,10 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         t = args.step * (i + 1) as f64;
         t = t.min(args.stop);
     }
-    let bytes = writer.into_inner().context("writing CSV")?;
-    crate::write_atomically(&args.out, &bytes)?;
+    let file = writer
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("writing {}: {}", args.out.display(), e.error()))?;
+    file.commit()?;
     Ok(())
 }
 

@@ -16,13 +16,6 @@ use fmi2::{
 };
 use outfile::AtomicFile;
 
-/// Runs above these sizes are refused without `--force`: such numbers are
-/// almost always a typo in `--stop-time` or `--step`.
-const MAX_STEPS: u64 = 100_000_000;
-const MAX_CSV_BYTES: u64 = 10 << 30;
-/// Rough CSV bytes per value (a shortest round-trip f64 and a comma).
-const BYTES_PER_VALUE: u64 = 20;
-
 #[derive(Args)]
 pub struct FmuSimulateArgs {
     /// The FMU file.
@@ -41,18 +34,10 @@ pub struct FmuSimulateArgs {
     #[arg(long)]
     pub absolute_tolerance: Option<f64>,
     /// Start time (default: the FMU's DefaultExperiment startTime, else 0).
-    #[arg(
-        long = "start-time",
-        visible_alias = "start",
-        allow_negative_numbers = true
-    )]
+    #[arg(long = "start-time", visible_alias = "start")]
     pub start: Option<f64>,
     /// Stop time (default: DefaultExperiment stopTime, else start + 1).
-    #[arg(
-        long = "stop-time",
-        visible_alias = "stop",
-        allow_negative_numbers = true
-    )]
+    #[arg(long = "stop-time", visible_alias = "stop")]
     pub stop: Option<f64>,
     /// Communication step size (default: --output-interval, else
     /// DefaultExperiment stepSize, else a round step giving 500-1000 steps).
@@ -143,6 +128,7 @@ enum CallLog {
 
 pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     // Everything that can be checked without the FMU's code, first.
+    check_files(args)?;
     let archive = fmi2::FmuArchive::read(&args.fmu)
         .with_context(|| format!("reading {}", args.fmu.display()))?;
     let mut options = options(args)?;
@@ -246,6 +232,19 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// No output replaces the FMU, the input file or the other output.
+fn check_files(args: &FmuSimulateArgs) -> Result<()> {
+    let mut inputs = vec![("the FMU", args.fmu.as_path())];
+    if let Some(p) = &args.input_file {
+        inputs.push(("--input-file", p.as_path()));
+    }
+    let mut outputs = vec![("--out", args.out.as_path())];
+    if let Some(p) = args.fmi_logging.as_deref().filter(|p| *p != Path::new("-")) {
+        outputs.push(("--fmi-logging", p));
+    }
+    Ok(infile::check_outputs(&inputs, &outputs)?)
+}
+
 /// The run's options as an isolated worker takes them (it reads the input
 /// file itself).
 fn isolated_request(args: &FmuSimulateArgs) -> fmu_worker::protocol::SimulateRequest {
@@ -269,6 +268,9 @@ fn isolated_request(args: &FmuSimulateArgs) -> fmu_worker::protocol::SimulateReq
 }
 
 fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
+    if let Some(a) = args.absolute_tolerance.filter(|a| !crate::positive(*a)) {
+        bail!("--absolute-tolerance must be a positive number, got {a}");
+    }
     let timeout =
         match args.timeout {
             None => None,
@@ -306,42 +308,13 @@ fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
 
 /// Refuses a run whose size looks like a mistake, saying how big it is.
 fn check_size(plan: &SimulationPlan, force: bool) -> Result<()> {
-    let steps = plan.grid.n_steps;
-    let rows = plan.n_rows();
-    let bytes = rows.saturating_mul(1 + plan.columns.len() as u64) * BYTES_PER_VALUE;
-    if force || (steps <= MAX_STEPS && bytes <= MAX_CSV_BYTES) {
-        return Ok(());
-    }
-    bail!(
-        "this run would make {steps} communication steps ({} to {} by {}) and write {rows} rows \
-         (about {} of CSV); that is beyond the limits of {MAX_STEPS} steps and {} and probably \
-         not meant: check --stop-time and --step, or pass --force to run it anyway",
-        plan.grid.start,
-        plan.grid.stop,
-        plan.grid.step,
-        human_bytes(bytes),
-        human_bytes(MAX_CSV_BYTES)
-    )
-}
-
-fn human_bytes(b: u64) -> String {
-    const UNITS: [&str; 6] = ["B", "KiB", "MiB", "GiB", "TiB", "PiB"];
-    let mut x = b as f64;
-    let mut u = 0;
-    while x >= 1024.0 && u + 1 < UNITS.len() {
-        x /= 1024.0;
-        u += 1;
-    }
-    format!("{x:.1} {}", UNITS[u])
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sizes_are_shown_in_binary_units() {
-        assert_eq!(human_bytes(512), "512.0 B");
-        assert_eq!(human_bytes(10 << 30), "10.0 GiB");
-    }
+    let size = crate::run_size::RunSize {
+        start: plan.grid.start,
+        stop: plan.grid.stop,
+        step: plan.grid.step,
+        steps: plan.grid.n_steps,
+        rows: plan.n_rows(),
+        columns: plan.columns.len() as u64,
+    };
+    crate::run_size::check(&size, force, "--stop-time", "--step")
 }
