@@ -182,6 +182,11 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         _ => None,
     };
     let mut any = AnyBackend::open(args.backend, fmu.as_ref(), args.tcls.map(|n| n as usize))?;
+    if let AnyBackend::Native(feeder) = &mut any {
+        // Nothing here reads the switching events: kept, they would grow
+        // with the run's length (memory stays flat at any --stop).
+        feeder.record_events(false);
+    }
     for (name, value) in &args.set {
         let v: f64 = match value.as_str() {
             "true" => 1.0,
