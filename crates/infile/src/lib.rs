@@ -151,9 +151,15 @@ impl InputFileError {
     }
 }
 
-/// The kind of a file type that is neither regular nor a directory.
-fn special_kind(t: std::fs::FileType) -> &'static str {
-    if t.is_fifo() {
+/// A file type, for messages: "FIFO (named pipe)", "socket", "symbolic
+/// link"... Shared by the crates that refuse a file for its type (outfile,
+/// run-dir) so every message names a type the same way.
+pub fn file_kind(t: std::fs::FileType) -> &'static str {
+    if t.is_symlink() {
+        "symbolic link"
+    } else if t.is_dir() {
+        "directory"
+    } else if t.is_fifo() {
         "FIFO (named pipe)"
     } else if t.is_socket() {
         "socket"
@@ -161,6 +167,8 @@ fn special_kind(t: std::fs::FileType) -> &'static str {
         "character device"
     } else if t.is_block_device() {
         "block device"
+    } else if t.is_file() {
+        "regular file"
     } else {
         "special file"
     }
@@ -231,7 +239,7 @@ pub fn open(path: &Path, limit: Limit) -> Result<InputFile, InputFileError> {
     if !t.is_file() {
         return Err(InputFileError::SpecialFile {
             path: path.to_path_buf(),
-            kind: special_kind(t),
+            kind: file_kind(t),
         });
     }
     if meta.len() > limit.bytes {

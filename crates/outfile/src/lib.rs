@@ -33,7 +33,7 @@
 use std::ffi::OsStr;
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Write};
-use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -70,21 +70,6 @@ impl OutputError {
             path: path.to_path_buf(),
             source,
         }
-    }
-}
-
-/// The kind of a non-regular, non-directory file type, for messages.
-fn special_kind(t: std::fs::FileType) -> &'static str {
-    if t.is_fifo() {
-        "FIFO (named pipe)"
-    } else if t.is_socket() {
-        "socket"
-    } else if t.is_char_device() {
-        "character device"
-    } else if t.is_block_device() {
-        "block device"
-    } else {
-        "special file"
     }
 }
 
@@ -125,7 +110,7 @@ pub fn resolve_target(path: &Path) -> Result<PathBuf, OutputError> {
     if !t.is_symlink() {
         return Err(OutputError::SpecialFile {
             path: path.to_path_buf(),
-            kind: special_kind(t),
+            kind: infile::file_kind(t),
         });
     }
     match std::fs::metadata(path) {
@@ -139,7 +124,7 @@ pub fn resolve_target(path: &Path) -> Result<PathBuf, OutputError> {
         }),
         Ok(m) => Err(OutputError::SpecialFile {
             path: path.to_path_buf(),
-            kind: special_kind(m.file_type()),
+            kind: infile::file_kind(m.file_type()),
         }),
         Err(e) if e.kind() == io::ErrorKind::NotFound => Err(OutputError::DanglingSymlink {
             path: path.to_path_buf(),
@@ -340,7 +325,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::os::unix::fs::{symlink, PermissionsExt};
+    use std::os::unix::fs::{symlink, FileTypeExt, PermissionsExt};
 
     fn mkfifo(path: &Path) {
         let ok = std::process::Command::new("mkfifo")

@@ -38,10 +38,10 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, Write};
-use std::os::unix::fs::FileTypeExt;
 use std::path::{Component, Path, PathBuf};
 use std::sync::Mutex;
 
+use infile::file_kind;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
@@ -287,27 +287,6 @@ pub(crate) fn content_hash(parts: &[&[u8]]) -> String {
         h.update(b"\n");
     }
     hex(&h.finalize())
-}
-
-/// A file type, for messages.
-pub(crate) fn file_kind(t: std::fs::FileType) -> &'static str {
-    if t.is_symlink() {
-        "symbolic link"
-    } else if t.is_dir() {
-        "directory"
-    } else if t.is_fifo() {
-        "FIFO (named pipe)"
-    } else if t.is_socket() {
-        "socket"
-    } else if t.is_char_device() {
-        "character device"
-    } else if t.is_block_device() {
-        "block device"
-    } else if t.is_file() {
-        "regular file"
-    } else {
-        "special file"
-    }
 }
 
 /// A partial result as stored: the run's digest, the hash of digest and
