@@ -11,8 +11,8 @@ use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::hostile::{assert_still_fifo, fails, mkfifo, ok, run, s, stderr};
-use common::{fixture_fmu, root};
+use common::hostile::{assert_still_fifo, ended, fails, mkfifo, ok, run, s, stderr};
+use common::{faulty_fmu, fixture_fmu, root};
 
 // -- 1. outputs -------------------------------------------------------------
 
@@ -262,34 +262,6 @@ fn absurd_and_unphysical_settings_are_refused_and_threads_are_clamped() {
 }
 
 // -- 5. and 6. FMUs that misbehave -------------------------------------------
-
-/// The misbehaving fixture of the fmu-worker crate, compiled and packaged
-/// into `dir` (see `crates/fmu-worker/tests/fixtures/faulty.c`).
-fn faulty_fmu(dir: &Path) -> PathBuf {
-    let crate_dir = root().join("crates/fmu-worker/tests");
-    let so = dir.join("faulty.so");
-    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    let status = Command::new(cc)
-        .args(["-O1", "-shared", "-fPIC", "-fvisibility=hidden", "-w", "-o"])
-        .arg(&so)
-        .arg(crate_dir.join("fixtures/faulty.c"))
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let common = std::fs::read_to_string(crate_dir.join("common/mod.rs")).unwrap();
-    let start = common.find("r#\"").unwrap() + 3;
-    let md = &common[start..start + common[start..].find("\"#").unwrap()];
-    let fmu = dir.join("faulty.fmu");
-    let mut zip = zip::ZipWriter::new(std::fs::File::create(&fmu).unwrap());
-    let opts = zip::write::SimpleFileOptions::default();
-    use std::io::Write as _;
-    zip.start_file("modelDescription.xml", opts).unwrap();
-    zip.write_all(md.as_bytes()).unwrap();
-    zip.start_file("binaries/linux64/faulty.so", opts).unwrap();
-    zip.write_all(&std::fs::read(&so).unwrap()).unwrap();
-    zip.finish().unwrap();
-    fmu
-}
 
 /// A small learning problem on the faulty FMU: 3 repeats of 5 training and
 /// 2 test episodes of 10 steps.
@@ -572,17 +544,6 @@ fn inside_a_project_an_fmu_of_another_exporter_is_stale_and_re_exported() {
     assert!(tool.starts_with("tclrl fmu-codegen"), "{tool}");
     let again = run_in(&project.join("sub"), &h.join("cache"), &args);
     assert!(!stderr(&again).contains("exported"), "{}", stderr(&again));
-}
-
-/// Whether process `pid` has ended (gone, or a zombie nobody reaped).
-fn ended(pid: &str) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Err(_) => true,
-        Ok(stat) => stat
-            .rsplit(')')
-            .next()
-            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
-    }
 }
 
 /// This process's ignored-signals mask, for the message of a test that

@@ -7,37 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::hostile::{fails, ok, s, stderr};
-use common::root;
-
-/// The misbehaving fixture of the fmu-worker crate, compiled and packaged
-/// into `dir` (see `crates/fmu-worker/tests/fixtures/faulty.c` for its
-/// faults, armed by `FAULTY_FMU_FAULT` and `FAULTY_FMU_AT_STEP`).
-fn faulty_fmu(dir: &Path) -> PathBuf {
-    let crate_dir = root().join("crates/fmu-worker/tests");
-    let so = dir.join("faulty.so");
-    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    let status = Command::new(cc)
-        .args(["-O1", "-shared", "-fPIC", "-fvisibility=hidden", "-w", "-o"])
-        .arg(&so)
-        .arg(crate_dir.join("fixtures/faulty.c"))
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let common = std::fs::read_to_string(crate_dir.join("common/mod.rs")).unwrap();
-    let start = common.find("r#\"").unwrap() + 3;
-    let md = &common[start..start + common[start..].find("\"#").unwrap()];
-    let fmu = dir.join("faulty.fmu");
-    let mut zip = zip::ZipWriter::new(std::fs::File::create(&fmu).unwrap());
-    let opts = zip::write::SimpleFileOptions::default();
-    use std::io::Write as _;
-    zip.start_file("modelDescription.xml", opts).unwrap();
-    zip.write_all(md.as_bytes()).unwrap();
-    zip.start_file("binaries/linux64/faulty.so", opts).unwrap();
-    zip.write_all(&std::fs::read(&so).unwrap()).unwrap();
-    zip.finish().unwrap();
-    fmu
-}
+use common::hostile::{ended, fails, ok, s, stderr};
+use common::{faulty_fmu, root};
 
 /// `tclrl fmu simulate FMU --out OUT extra...` (the fixture's default
 /// experiment: 0 to 10 by 0.1).
@@ -52,17 +23,6 @@ fn leftovers(home: &Path) -> Vec<PathBuf> {
     std::fs::read_dir(home.join("tmp"))
         .map(|d| d.map(|e| e.unwrap().path()).collect())
         .unwrap_or_default()
-}
-
-/// Whether process `pid` has ended (gone, or a zombie nobody reaped).
-fn ended(pid: &str) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Err(_) => true,
-        Ok(stat) => stat
-            .rsplit(')')
-            .next()
-            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
-    }
 }
 
 /// Waits up to `limit` for process `pid` to end.

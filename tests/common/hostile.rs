@@ -65,3 +65,14 @@ pub fn assert_still_fifo(path: &Path) {
     let t = std::fs::symlink_metadata(path).unwrap().file_type();
     assert!(t.is_fifo(), "{} was replaced: {t:?}", path.display());
 }
+
+/// Whether process `pid` has ended (gone, or a zombie nobody reaped).
+pub fn ended(pid: &str) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+    }
+}

@@ -114,6 +114,35 @@ pub fn fixture_fmu(
     fmu
 }
 
+/// The misbehaving fixture of the fmu-worker crate, compiled and packaged
+/// into `dir` (see `crates/fmu-worker/tests/fixtures/faulty.c` for its
+/// faults, armed by `FAULTY_FMU_FAULT` and `FAULTY_FMU_AT_STEP`).
+pub fn faulty_fmu(dir: &Path) -> PathBuf {
+    let crate_dir = root().join("crates/fmu-worker/tests");
+    let so = dir.join("faulty.so");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let status = Command::new(cc)
+        .args(["-O1", "-shared", "-fPIC", "-fvisibility=hidden", "-w", "-o"])
+        .arg(&so)
+        .arg(crate_dir.join("fixtures/faulty.c"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let common = std::fs::read_to_string(crate_dir.join("common/mod.rs")).unwrap();
+    let start = common.find("r#\"").unwrap() + 3;
+    let md = &common[start..start + common[start..].find("\"#").unwrap()];
+    let fmu = dir.join("faulty.fmu");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&fmu).unwrap());
+    let opts = zip::write::SimpleFileOptions::default();
+    use std::io::Write as _;
+    zip.start_file("modelDescription.xml", opts).unwrap();
+    zip.write_all(md.as_bytes()).unwrap();
+    zip.start_file("binaries/linux64/faulty.so", opts).unwrap();
+    zip.write_all(&std::fs::read(&so).unwrap()).unwrap();
+    zip.finish().unwrap();
+    fmu
+}
+
 /// Runs `tclrl args...` with extra environment variables.
 pub fn tclrl_env(args: &[&str], env: &[(&str, &Path)]) -> Output {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_tclrl"));
