@@ -462,42 +462,20 @@ fn simulate_refuses_non_finite_k_and_k_schedule_cells() {
     let home = tempfile::tempdir().unwrap();
     let d = home.path();
     let out = d.join("o.csv");
-    let err = fails(
-        d,
-        &[
-            "simulate",
-            "--stop",
-            "1",
-            "--step",
-            "1",
-            "--k",
-            "nan",
-            "--out",
-            s(&out),
-        ],
-        &[],
-    );
+    let sim = |extra: &[&str]| {
+        let mut args = vec!["simulate", "--stop", "1", "--step", "1"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", s(&out)]);
+        fails(d, &args, &[])
+    };
+    let err = sim(&["--k", "nan"]);
     assert!(
         err.contains("--k must be a finite number, got NaN"),
         "{err}"
     );
     let k = d.join("k.csv");
     std::fs::write(&k, "time,k_in\n0,1\n1,1e400\n").unwrap();
-    let err = fails(
-        d,
-        &[
-            "simulate",
-            "--stop",
-            "1",
-            "--step",
-            "1",
-            "--k-schedule",
-            s(&k),
-            "--out",
-            s(&out),
-        ],
-        &[],
-    );
+    let err = sim(&["--k-schedule", s(&k)]);
     assert!(
         err.contains("line 3, column 'k_in': `1e400` is not a finite number"),
         "{err}"
