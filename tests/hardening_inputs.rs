@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::hostile::{fails, mkfifo, ok, run, s, stderr};
+use common::hostile::{failed_cleanly, fails, mkfifo, ok, run, s, stderr};
 use common::{fixture_fmu, root};
 
 /// `tclrl args...` as `hostile::run` does, killed (and the test failed) if
@@ -40,15 +40,7 @@ fn run_within(home: &Path, args: &[&str], limit: Duration) -> Output {
 
 /// The error message of a run that must fail cleanly within 20 s.
 fn fails_at_once(home: &Path, args: &[&str]) -> String {
-    let out = run_within(home, args, Duration::from_secs(20));
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "tclrl {} did not fail cleanly:\n{}",
-        args.join(" "),
-        stderr(&out)
-    );
-    stderr(&out)
+    failed_cleanly(args, &run_within(home, args, Duration::from_secs(20)))
 }
 
 fn plain_fmu(dir: &Path) -> PathBuf {

@@ -41,15 +41,20 @@ pub fn ok(home: &Path, args: &[&str]) -> Output {
 
 /// The error message of a run that must fail (exit status 1, not a signal).
 pub fn fails(home: &Path, args: &[&str], env: &[(&str, &str)]) -> String {
-    let out = run(home, args, env);
+    failed_cleanly(args, &run(home, args, env))
+}
+
+/// The error message of `tclrl args...`, which must have failed cleanly
+/// (exit status 1, not a signal).
+pub fn failed_cleanly(args: &[&str], out: &Output) -> String {
     assert_eq!(
         out.status.code(),
         Some(1),
         "tclrl {} did not fail cleanly:\n{}",
         args.join(" "),
-        stderr(&out)
+        stderr(out)
     );
-    stderr(&out)
+    stderr(out)
 }
 
 pub fn s(p: &Path) -> &str {
