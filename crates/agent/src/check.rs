@@ -4,6 +4,8 @@
 //! that needs no model (numbers, names, sizes, expressions), which every
 //! environment also passes when it is compiled, so no front end skips it.
 
+use std::collections::BTreeMap;
+
 use simulator::{Causality, VariableTable};
 
 use crate::expr::{abbreviate, Parsed};
@@ -55,6 +57,22 @@ impl Checker<'_> {
                 list(values),
                 "must be finite numbers (no NaN or infinity)",
             );
+        }
+    }
+
+    /// Values held on action variables (`key.NAME = v`, as in time.warmup
+    /// and baseline.action): each an action variable's, and finite.
+    fn held_actions(&mut self, key: &str, values: &BTreeMap<String, f64>) {
+        let spec = self.spec;
+        for (name, &v) in values {
+            if !spec.action.iter().any(|a| &a.variable == name) {
+                self.problem(
+                    format!("{key}.{name}"),
+                    format!("\"{name}\""),
+                    "not an action variable",
+                );
+            }
+            self.finite(format!("{key}.{name}"), &[v]);
         }
     }
 
@@ -275,16 +293,7 @@ impl Checker<'_> {
                 "time.start > 0 needs the action held during the warm-up",
             );
         }
-        for (name, &v) in &t.warmup {
-            if !spec.action.iter().any(|a| &a.variable == name) {
-                self.problem(
-                    format!("time.warmup.{name}"),
-                    format!("\"{name}\""),
-                    "not an action variable",
-                );
-            }
-            self.finite(format!("time.warmup.{name}"), &[v]);
-        }
+        self.held_actions("time.warmup", &t.warmup);
     }
 
     fn constants(&mut self) {
@@ -508,16 +517,7 @@ impl Checker<'_> {
                 }
             }
         }
-        for (name, &v) in &spec.baseline.action {
-            if !spec.action.iter().any(|a| &a.variable == name) {
-                self.problem(
-                    format!("baseline.action.{name}"),
-                    format!("\"{name}\""),
-                    "not an action variable",
-                );
-            }
-            self.finite(format!("baseline.action.{name}"), &[v]);
-        }
+        self.held_actions("baseline.action", &spec.baseline.action);
     }
 
     fn observations(&mut self) {
