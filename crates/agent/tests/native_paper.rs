@@ -69,7 +69,7 @@ fn deterministic_case_matches_model_figures() {
     )
     .unwrap();
     let s = b.per_k[0].stats;
-    // MODEL.md: about 0.121 uncontrolled; every deterministic episode is equal.
+    // docs/model.md, section 2: about 0.121 uncontrolled; every deterministic episode is equal.
     assert!((s.median - 0.121).abs() < 0.005, "{s:?}");
     assert_eq!(s.std, 0.0);
     let sw = run_sweep(
@@ -83,7 +83,7 @@ fn deterministic_case_matches_model_figures() {
         &ctx(None),
     )
     .unwrap();
-    // MODEL.md: about 0.053-0.054 for these gains.
+    // docs/model.md, section 2: about 0.053-0.054 for these gains.
     for k in &sw.per_k {
         assert!((k.stats.median - 0.0535).abs() < 0.004, "{k:?}");
     }

@@ -5,7 +5,7 @@
 //! Asian Modelica Conference 2020: Table 1 (deterministic constant control),
 //! Table 2 (stochastic constant control), Table 4 (discretization strategies)
 //! and the run times in the conclusions. The same values are summarised in
-//! `shared/MODEL.md`, section 6. Experiments the paper shows only as figures
+//! `docs/model.md`, section 6. Experiments the paper shows only as figures
 //! (RPL dependence, skipping the transition, generalisation) have no numbers
 //! here, only the paper's qualitative claim.
 

@@ -1,5 +1,8 @@
 //! End to end: `reproduce` in quick mode on the native feeder, then the
-//! written report is checked and every figure it links to must exist.
+//! written report is checked, every figure it links to must exist and every
+//! document it cites must be in the repository.
+
+mod common;
 
 use std::path::Path;
 
@@ -68,6 +71,13 @@ fn quick_reproduction_on_native_backend_writes_a_complete_report_with_its_figure
             "no figure {needle}"
         );
     }
+
+    // The documents it cites (the model's specification) are in the
+    // repository, with the sections they name.
+    let cited = common::md_citations(&md);
+    let missing = common::missing_citations(&cited);
+    assert!(missing.is_empty(), "report.md cites: {missing:?}");
+    assert!(cited.iter().any(|c| c.path == "docs/model.md"), "{cited:?}");
 
     // Every experiment ran (or reused an identical one) into its own dir.
     assert_eq!(s.table1.len(), 4);

@@ -1,6 +1,8 @@
 //! End to end: `sensitivity` in quick mode on the native feeder; the
 //! written `sensitivity.md` passes its completeness check, links its figure
-//! and holds every variant.
+//! and holds every variant, and every document it cites is in the repository.
+
+mod common;
 
 use agent::NoProgress;
 use paper::sensitivity::{check_sensitivity_report, variants, FINDINGS};
@@ -32,6 +34,13 @@ fn quick_sensitivity_study_writes_a_complete_section_with_its_figure() {
     assert!(md.contains("## How much our choices matter"));
     assert!(md.contains("**Quick mode**"));
     assert!(md.contains("**In plain words.**"));
+    let cited = common::md_citations(&md);
+    let missing = common::missing_citations(&cited);
+    assert!(missing.is_empty(), "sensitivity.md cites: {missing:?}");
+    assert!(
+        cited.iter().any(|c| c.path == "modelica/README.md"),
+        "{cited:?}"
+    );
     for stem in ["single", "combined"] {
         for ext in ["png", "svg"] {
             let f = format!("figures/table2_median_vs_k_{stem}.{ext}");

@@ -94,7 +94,7 @@ pub(crate) fn to_sim(e: BackendError) -> SimError {
 }
 
 impl NativeFeeder {
-    /// The MODEL.md feeder of `n` TCLs (20: the paper's), not yet initialised.
+    /// The `docs/model.md` feeder of `n` TCLs (20: the paper's), not yet initialised.
     pub fn new(n: usize) -> Self {
         let defaults = FeederParams::new(n);
         let (c, v) = (Causality::Parameter, Variability::Fixed);
