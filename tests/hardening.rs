@@ -509,6 +509,37 @@ fn outside_the_project_the_feeder_is_exported_from_the_built_in_source_into_the_
     // Once exported, reused.
     let again = run_in(h, &cache, &with_out);
     assert!(!stderr(&again).contains("exported"), "{}", stderr(&again));
+
+    // `cache list` names every kind of entry written, and nothing else.
+    std::fs::write(cache.join("notes.txt"), b"the user's").unwrap();
+    std::fs::write(cache.join("fmus/Mine.fmu"), b"the user's").unwrap();
+    let listed =
+        String::from_utf8_lossy(&run_in(h, &cache, &["cache", "list"]).stdout).into_owned();
+    for kind in ["unpacked ", "exported ", "source "] {
+        assert!(
+            listed.lines().any(|l| l.starts_with(kind)),
+            "{kind}: {listed}"
+        );
+    }
+    assert!(listed.contains("3 entries"), "{listed}");
+    assert!(
+        !listed.contains("notes.txt") && !listed.contains("Mine.fmu"),
+        "{listed}"
+    );
+    // `cache clean` leaves none of them, and every file of the user's.
+    run_in(h, &cache, &["cache", "clean"]);
+    let listed =
+        String::from_utf8_lossy(&run_in(h, &cache, &["cache", "list"]).stdout).into_owned();
+    assert!(listed.starts_with("0 entries"), "{listed}");
+    assert!(!cache.join("sources").exists());
+    assert_eq!(
+        std::fs::read(cache.join("notes.txt")).unwrap(),
+        b"the user's"
+    );
+    assert_eq!(
+        std::fs::read(cache.join("fmus/Mine.fmu")).unwrap(),
+        b"the user's"
+    );
 }
 
 #[test]
@@ -544,6 +575,28 @@ fn inside_a_project_an_fmu_of_another_exporter_is_stale_and_re_exported() {
     assert!(tool.starts_with("tclrl fmu-codegen"), "{tool}");
     let again = run_in(&project.join("sub"), &h.join("cache"), &args);
     assert!(!stderr(&again).contains("exported"), "{}", stderr(&again));
+    // The export's key, recorded beside it: another exporter's (or an older
+    // tclrl's export, with no record) is exported again.
+    let record = project.join("fmus/.Feeder.fmu.export-key");
+    let current = std::fs::read_to_string(&record).unwrap();
+    let (key, digest) = current.trim().split_once(' ').unwrap();
+    assert_eq!(key.len(), 16, "{current}");
+    std::fs::write(&record, format!("0123456789abcdef {digest}\n")).unwrap();
+    let other_exporter = run_in(&project.join("sub"), &h.join("cache"), &args);
+    assert!(
+        stderr(&other_exporter).contains("exported"),
+        "{}",
+        stderr(&other_exporter)
+    );
+    assert_eq!(std::fs::read_to_string(&record).unwrap(), current);
+    std::fs::remove_file(&record).unwrap();
+    let no_record = run_in(&project.join("sub"), &h.join("cache"), &args);
+    assert!(
+        stderr(&no_record).contains("exported"),
+        "{}",
+        stderr(&no_record)
+    );
+    assert_eq!(std::fs::read_to_string(&record).unwrap(), current);
 }
 
 /// This process's ignored-signals mask, for the message of a test that

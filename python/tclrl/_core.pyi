@@ -29,14 +29,20 @@ class Spec:
 
     @staticmethod
     def feeder(
-        backend: str, settings: str, fmu: str | PathLike[str] | None = None, tcls: int | None = None
+        backend: str,
+        settings: str,
+        fmu: str | PathLike[str] | None = None,
+        tcls: int | None = None,
+        isolate: bool = False,
     ) -> Spec:
         """The paper's feeder of `tcls` TCLs (default 20); `settings` is a JSON object of the `[env]` keys."""
     @staticmethod
-    def from_file(path: str | PathLike[str], fmu: str | PathLike[str] | None = None) -> Spec:
+    def from_file(path: str | PathLike[str], fmu: str | PathLike[str] | None = None, isolate: bool = False) -> Spec:
         """An environment file."""
     @staticmethod
-    def from_json(json: str, base_dir: str | PathLike[str], fmu: str | PathLike[str] | None = None) -> Spec:
+    def from_json(
+        json: str, base_dir: str | PathLike[str], fmu: str | PathLike[str] | None = None, isolate: bool = False
+    ) -> Spec:
         """An environment file's content as JSON; relative paths start at `base_dir`."""
     def to_toml(self) -> str:
         """The environment file of this environment, as TOML."""
@@ -91,6 +97,9 @@ class VecEnv:
     def close(self) -> None: ...
     @property
     def closed(self) -> bool: ...
+
+def serve_worker(args: list[str]) -> int:
+    """The FMU isolation worker's serve loop (`python -m tclrl._worker`); the exit status."""
 
 def rust_step_loop(spec: Spec, actions: list[int], steps: int, seed: int = 0) -> tuple[float, int]:
     """The bench script's Rust-side loop: seconds spent stepping (resets excluded) and steps."""

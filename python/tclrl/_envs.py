@@ -17,7 +17,12 @@ EnvSource = Union[str, "os.PathLike[str]", Mapping[str, Any], _core.Spec]
 
 
 def feeder_spec(
-    backend: str = "native", fmu: str | os.PathLike[str] | None = None, tcls: int | None = None, **settings: Any
+    backend: str = "native",
+    fmu: str | os.PathLike[str] | None = None,
+    tcls: int | None = None,
+    *,
+    isolate: bool = False,
+    **settings: Any,
 ) -> _core.Spec:
     """The paper's feeder as a :class:`tclrl.Spec`.
 
@@ -35,23 +40,32 @@ def feeder_spec(
     one (default 20; an FMU given by ``fmu`` has its own). The settings are
     the paper's, for 20 TCLs: on a feeder of another size their reference
     powers, RPL levels, power bins and observation bounds scale by
-    ``n / 20``, as in the CLI's experiments.
+    ``n / 20``, as in the CLI's experiments. ``isolate=True`` runs the FMU in
+    worker processes (see :func:`env_spec`).
     """
-    return _core.Spec.feeder(backend, json.dumps(settings), None if fmu is None else os.fspath(fmu), tcls)
+    return _core.Spec.feeder(backend, json.dumps(settings), None if fmu is None else os.fspath(fmu), tcls, isolate)
 
 
-def env_spec(env: EnvSource, fmu: str | os.PathLike[str] | None = None) -> _core.Spec:
+def env_spec(env: EnvSource, fmu: str | os.PathLike[str] | None = None, isolate: bool = False) -> _core.Spec:
     """An environment file (a path, or its content as a dict such as
     ``tomllib.load`` gives) as a :class:`tclrl.Spec`; ``fmu`` replaces the
-    file's model. A :class:`tclrl.Spec` is returned as it is."""
+    file's model. A :class:`tclrl.Spec` is returned as it is.
+
+    ``isolate=True`` runs each instance of the FMU in a worker process of
+    its own (this interpreter running ``python -m tclrl._worker``): a
+    segfault, an ``exit`` or a garbled logger call of the FMU raises
+    :class:`SimulationError` naming the FMU, the FMI call and the time,
+    and this interpreter lives on. It costs one round trip per step."""
     fmu_path = None if fmu is None else os.fspath(fmu)
     if isinstance(env, _core.Spec):
-        if fmu_path is not None:
-            raise _core.ConfigError("fmu= cannot change the model of a Spec; pass the file or dict instead")
+        if fmu_path is not None or isolate:
+            raise _core.ConfigError(
+                "fmu= and isolate= cannot change the model of a Spec; pass the file or dict instead"
+            )
         return env
     if isinstance(env, Mapping):
-        return _core.Spec.from_json(json.dumps(dict(env)), os.getcwd(), fmu_path)
-    return _core.Spec.from_file(os.fspath(env), fmu_path)
+        return _core.Spec.from_json(json.dumps(dict(env)), os.getcwd(), fmu_path, isolate)
+    return _core.Spec.from_file(os.fspath(env), fmu_path, isolate)
 
 
 class TclrlEnv(gym.Env):
@@ -135,20 +149,23 @@ class FeederEnv(TclrlEnv):
         fmu: str | os.PathLike[str] | None = None,
         render_mode: str | None = None,
         tcls: int | None = None,
+        isolate: bool = False,
         **settings: Any,
     ) -> None:
-        super().__init__(feeder_spec(backend, fmu, tcls, **settings), render_mode)
+        super().__init__(feeder_spec(backend, fmu, tcls, isolate=isolate, **settings), render_mode)
 
 
 class FmuEnv(TclrlEnv):
     """Any environment file of the CLI (``tclrl env template``; an FMU, a
     Modelica source exported on first use, or the native feeder), from its
-    path or its content as a dict; ``fmu`` replaces the file's model."""
+    path or its content as a dict; ``fmu`` replaces the file's model;
+    ``isolate=True`` runs the FMU in worker processes (see :func:`env_spec`)."""
 
     def __init__(
         self,
         env: EnvSource,
         fmu: str | os.PathLike[str] | None = None,
         render_mode: str | None = None,
+        isolate: bool = False,
     ) -> None:
-        super().__init__(env_spec(env, fmu), render_mode)
+        super().__init__(env_spec(env, fmu, isolate), render_mode)

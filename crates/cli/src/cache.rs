@@ -1,6 +1,7 @@
-//! The user cache (`$TCLRL_CACHE_DIR`, else `$XDG_CACHE_HOME/tclrl`, else
-//! `~/.cache/tclrl`; its layout is documented in env-model's `cache`
-//! module: `unpacked/`, `fmus/`, `sources/`), and `tclrl cache dir|clean`.
+//! `tclrl cache dir|list|clean` over the user cache (`$TCLRL_CACHE_DIR`,
+//! else `$XDG_CACHE_HOME/tclrl`, else `~/.cache/tclrl`; its layout is
+//! documented in env-model's `cache` module: `unpacked/`, `fmus/`,
+//! `sources/`), and opening an FMU through its unpack cache.
 
 use std::path::{Path, PathBuf};
 
@@ -11,21 +12,18 @@ use clap::Subcommand;
 pub enum CacheCommand {
     /// Print the cache directory.
     Dir,
+    /// List what tclrl wrote into the cache (unpacked FMUs, exported FMUs,
+    /// the built-in feeder's source), one line each: kind, size, path.
+    List,
     /// Remove what tclrl cached that no running tclrl is using: unpacked
     /// FMUs, exported FMUs, the built-in feeder's source. Files tclrl did
     /// not write are left alone (and listed).
     Clean,
 }
 
-/// The cache directory (see the module docs; the same as the Python
-/// module's).
-pub fn cache_dir() -> PathBuf {
-    env_model::cache_dir()
-}
-
 /// Where FMUs are unpacked.
 pub fn unpack_dir() -> PathBuf {
-    env_model::unpack_dir()
+    env_model::cache::unpack_dir(&env_model::cache_dir())
 }
 
 /// How every FMU is opened: through the unpack cache.
@@ -52,38 +50,55 @@ pub fn prepare_for_workers(path: &Path) -> Result<(), fmi2::Fmi2Error> {
 /// At most this many paths are named per line of what was left.
 const NAMED: usize = 3;
 
+fn mib(bytes: u64) -> f64 {
+    bytes as f64 / (1 << 20) as f64
+}
+
 pub fn run(cmd: CacheCommand) -> Result<()> {
+    let root = env_model::cache_dir();
     match cmd {
-        CacheCommand::Dir => {
-            println!("{}", cache_dir().display());
-            Ok(())
-        }
-        CacheCommand::Clean => {
-            let root = cache_dir();
-            let unpacked = fmi2::unpack_cache::clean(&unpack_dir())
-                .with_context(|| format!("cleaning {}", unpack_dir().display()))?;
-            let exports = env_model::clean_exports(&root)?;
+        CacheCommand::Dir => println!("{}", root.display()),
+        CacheCommand::List => {
+            let entries = env_model::cache::list(&root)?;
+            for e in &entries {
+                println!(
+                    "{:<9} {:>10.3} MiB  {}",
+                    e.kind,
+                    mib(e.bytes),
+                    e.path.display()
+                );
+            }
             println!(
-                "removed {} unpacked FMU(s) and {} exported file(s) ({:.1} MiB) from {}",
-                unpacked.removed.len(),
-                exports.removed.len(),
-                (unpacked.bytes + exports.bytes) as f64 / (1 << 20) as f64,
+                "{} entr{} ({:.1} MiB) in {}",
+                entries.len(),
+                if entries.len() == 1 { "y" } else { "ies" },
+                mib(entries.iter().map(|e| e.bytes).sum()),
                 root.display()
             );
-            for p in &unpacked.in_use {
+        }
+        CacheCommand::Clean => {
+            let report = env_model::cache::clean(&root)?;
+            println!(
+                "removed {} unpacked FMU(s) and {} exported file(s) ({:.1} MiB) from {}",
+                report.unpacked.len(),
+                report.exports.len(),
+                mib(report.bytes),
+                root.display()
+            );
+            for p in &report.in_use {
                 println!("kept {} (in use by a running tclrl)", p.display());
             }
-            let foreign: Vec<&PathBuf> = unpacked.foreign.iter().chain(&exports.foreign).collect();
-            if !foreign.is_empty() {
-                let named: Vec<String> = foreign
+            if !report.foreign.is_empty() {
+                let named: Vec<String> = report
+                    .foreign
                     .iter()
                     .take(NAMED)
                     .map(|p| p.display().to_string())
                     .collect();
-                let more = foreign.len().saturating_sub(NAMED);
+                let more = report.foreign.len().saturating_sub(NAMED);
                 println!(
                     "left {} file(s) tclrl did not write: {}{}",
-                    foreign.len(),
+                    report.foreign.len(),
                     named.join(", "),
                     if more > 0 {
                         format!(" and {more} more")
@@ -92,7 +107,7 @@ pub fn run(cmd: CacheCommand) -> Result<()> {
                     }
                 );
             }
-            Ok(())
         }
     }
+    Ok(())
 }

@@ -1,13 +1,13 @@
 //! `tclrl env template` and `tclrl env check`, and what every `--env` run
-//! needs: reading an environment file and resolving its model (an FMU, a
-//! Modelica source exported on demand and cached, or the native feeder).
+//! needs: reading an environment file and resolving its model with
+//! env-model's resolver under the CLI's flags.
 
 use std::path::{Path, PathBuf};
 
 use agent::EnvSpec;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-pub use env_model::Model;
+pub use env_model::{Model, ModelResolver};
 
 use crate::isolation::IsolationArgs;
 use crate::simulate::BackendKind;
@@ -45,60 +45,27 @@ pub fn load(path: &Path) -> Result<(String, EnvSpec)> {
     Ok((text, spec))
 }
 
-/// This binary's size and modification time: a rebuilt exporter exports
-/// cached Modelica sources again.
-pub fn exporter_id() -> Vec<u8> {
-    let mut id = Vec::new();
-    if let Some(meta) = std::env::current_exe()
-        .ok()
-        .and_then(|p| std::fs::metadata(p).ok())
-    {
-        id.extend(meta.len().to_le_bytes());
-        if let Ok(m) = meta.modified() {
-            id.extend(format!("{m:?}").as_bytes());
-        }
-    }
-    id
+/// The CLI's model resolver: the user cache, this build's exporter, the
+/// project the current directory is in, and the isolation flags' policy.
+pub fn resolver(isolation: &IsolationArgs, quiet: bool) -> Result<ModelResolver> {
+    Ok(ModelResolver {
+        project: env_model::checkout::project_root(),
+        quiet,
+        ..ModelResolver::new(isolation.policy()?)
+    })
 }
 
-/// The FMU at `path` through `interface`: in worker processes when
-/// `isolation` says so (its model description read from the archive,
-/// nothing of its code loaded here), else opened here through the unpack
-/// cache. Its warnings are summarised in one line unless `quiet`.
-pub fn fmu_model(
-    path: &Path,
-    interface: Option<agent::FmuInterface>,
-    isolation: &IsolationArgs,
-    quiet: bool,
-) -> Result<Model, env_model::ModelError> {
-    let open_err = |source| env_model::ModelError::Open {
-        path: path.to_path_buf(),
-        source: Box::new(source),
-    };
-    let archive = fmi2::FmuArchive::read(path).map_err(open_err)?;
-    crate::fmu_warnings::summarise(path, archive.warnings(), quiet);
-    let md = archive.model_description().clone();
-    match isolation
-        .decide(&md)
-        .map_err(|e| env_model::ModelError::Isolation(e.into()))?
-    {
-        Some(options) => {
-            crate::cache::prepare_for_workers(path).map_err(open_err)?;
-            Model::isolated_fmu(path, md, interface, options)
-        }
-        None => {
-            let fmu =
-                fmi2::Fmu::open_with(path, &crate::cache::open_options()).map_err(open_err)?;
-            Model::from_fmu(fmu, path, interface)
-        }
-    }
+/// The feeder's FMU (the project's `fmus/Feeder.fmu`, else the built-in
+/// source's export in the user cache).
+pub fn feeder_fmu(quiet: bool) -> Result<PathBuf> {
+    Ok(resolver(&IsolationArgs::default(), quiet)?.feeder_fmu()?)
 }
 
-/// What `model` is, for a run's fingerprint.
-pub fn model_identity(model: &Model) -> Result<agent::SimulatorIdentity> {
-    match (model.fmu_path(), model.model_description()) {
-        (Some(path), Some(md)) => crate::experiments::fmu_identity(path, md),
-        _ => Ok(crate::experiments::native_identity(agent::PAPER_TCLS)),
+/// `--backend` in env-model's terms.
+pub fn backend(kind: BackendKind) -> env_model::Backend {
+    match kind {
+        BackendKind::Native => env_model::Backend::Native,
+        BackendKind::Fmu => env_model::Backend::Fmu,
     }
 }
 
@@ -110,33 +77,18 @@ pub fn resolve_model(
     env_path: &Path,
     spec: &EnvSpec,
     fmu_override: Option<&Path>,
-    backend: Option<BackendKind>,
+    backend_kind: Option<BackendKind>,
     quiet: bool,
     isolation: &IsolationArgs,
 ) -> Result<Model> {
-    let open_fmu = |p: &Path, interface| fmu_model(p, interface, isolation, quiet);
-    let feeder_fmu = || {
-        crate::feeder::ensure_feeder_fmu(quiet)
-            .map_err(|e| env_model::ModelError::FeederFmu(e.into()))
-    };
     let label = env_path.display().to_string();
-    let id = exporter_id();
-    Ok(env_model::resolve(
-        spec,
-        &env_model::Resolve {
-            label: &label,
-            base_dir: &env_model::base_dir(env_path),
-            fmu_override,
-            backend: backend.map(|b| match b {
-                BackendKind::Native => env_model::Backend::Native,
-                BackendKind::Fmu => env_model::Backend::Fmu,
-            }),
-            feeder_fmu: &feeder_fmu,
-            exporter_id: &id,
-            quiet,
-            open_fmu: &open_fmu,
-        },
-    )?)
+    let request = env_model::EnvRequest {
+        label: &label,
+        base_dir: &env_model::base_dir(env_path),
+        fmu_override,
+        backend: backend_kind.map(backend),
+    };
+    Ok(resolver(isolation, quiet)?.resolve(spec, &request)?)
 }
 
 pub fn run(cmd: EnvCommand) -> Result<()> {

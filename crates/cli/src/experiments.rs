@@ -9,7 +9,6 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{de::DeserializeOwned, Serialize};
-use sha2::Digest;
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
 
@@ -120,29 +119,6 @@ impl RunDirArgs {
     }
 }
 
-/// The native feeder's identity in a run's fingerprint (the model is this
-/// workspace's `tcl-model`, of the workspace's version).
-pub fn native_identity(n_tcl: usize) -> agent::SimulatorIdentity {
-    agent::SimulatorIdentity::new("native-feeder")
-        .with("crate", "tcl-model")
-        .with("version", env!("CARGO_PKG_VERSION"))
-        .with("tcls", n_tcl.to_string())
-}
-
-/// An FMU's identity in a run's fingerprint: its GUID, its model and the
-/// SHA-256 of the file.
-pub fn fmu_identity(path: &Path, md: &fmi2::ModelDescription) -> Result<agent::SimulatorIdentity> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let digest: String = sha2::Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
-    Ok(agent::SimulatorIdentity::new("fmu")
-        .with("guid", md.guid.clone())
-        .with("model", md.model_name.clone())
-        .with("sha256", digest))
-}
-
 /// Prints notes (what a resume reuses, a clamped thread count) when the
 /// progress bars are off.
 struct Quiet;
@@ -230,23 +206,13 @@ pub fn feeder_model(
     quiet: bool,
     isolation: &crate::isolation::IsolationArgs,
 ) -> Result<(Box<SimulatorFactory>, agent::SimulatorIdentity)> {
-    match kind {
-        BackendKind::Native => Ok((
-            Box::new(move || -> Result<Box<dyn Simulator>, SimError> {
-                Ok(Box::new(NativeFeeder::new(n_tcl)))
-            }),
-            native_identity(n_tcl),
-        )),
-        BackendKind::Fmu => {
-            let path = match fmu_path {
-                Some(p) => p.to_path_buf(),
-                None => crate::feeder::ensure_feeder_fmu(quiet)?,
-            };
-            let model = crate::env_cmd::fmu_model(&path, None, isolation, quiet)?;
-            let identity = crate::env_cmd::model_identity(&model)?;
-            Ok((model.into_factory(), identity))
-        }
-    }
+    let model = crate::env_cmd::resolver(isolation, quiet)?.feeder(
+        crate::env_cmd::backend(kind),
+        fmu_path,
+        n_tcl,
+    )?;
+    let identity = model.identity()?;
+    Ok((model.into_factory(), identity))
 }
 
 /// Config = defaults <- TOML file <- `--set` overrides <- `--seed`.
@@ -409,7 +375,7 @@ fn run_env_experiment<S>(
         );
     }
     let described = model.describe();
-    let simulator = crate::env_cmd::model_identity(&model)?;
+    let simulator = model.identity()?;
     let factory = model.into_factory();
     let bars = Bars::new();
     let ctx = RunContext {
@@ -594,7 +560,7 @@ pub fn sensitivity(args: &SensitivityArgs) -> Result<()> {
         backend: BackendKind::Native.to_string(),
         mode: args.run_dir.mode(),
         force: args.run_dir.force,
-        simulator: native_identity(n_tcl),
+        simulator: env_model::native_identity(n_tcl),
     };
     let progress: &dyn Progress = if args.quiet { &Quiet } else { &bars };
     let summary = paper::sensitivity(&opts, &factory, progress)

@@ -1,11 +1,11 @@
-//! `--isolate`, `--in-process`, `--step-timeout`: whether an FMU runs in a
-//! worker process of its own (the `fmu-worker` crate) and the factories of
-//! isolated simulators.
+//! `--isolate`, `--in-process`, `--step-timeout`: the flags of env-model's
+//! isolation policy (whether an FMU runs in a worker process of its own).
 
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use env_model::{Isolate, IsolationPolicy};
 use fmu_worker::{IsolationOptions, WorkerCommand};
 
 /// The hidden subcommand with which `tclrl` serves as its own worker.
@@ -30,23 +30,16 @@ pub struct IsolationArgs {
     pub step_timeout: Option<f64>,
 }
 
-/// Whether `md` was exported by tclrl's own exporter (its generationTool).
-pub fn is_ours(md: &fmi2::ModelDescription) -> bool {
-    md.generation_tool
-        .as_deref()
-        .is_some_and(|t| t.starts_with("tclrl "))
-}
-
 impl IsolationArgs {
     /// Whether any of the flags was given.
     pub fn given(&self) -> bool {
         self.isolate || self.in_process || self.step_timeout.is_some()
     }
 
-    /// Isolation for the FMU described by `md`, or `None` to run it in
-    /// process: asked for (`--isolate`, `--step-timeout`), refused
-    /// (`--in-process`), else by default for FMUs that are not ours.
-    pub fn decide(&self, md: &fmi2::ModelDescription) -> Result<Option<IsolationOptions>> {
+    /// The policy of the flags: isolated when asked for (`--isolate`,
+    /// `--step-timeout`), never with `--in-process`, else by default for
+    /// FMUs that are not ours; workers are this executable.
+    pub fn policy(&self) -> Result<IsolationPolicy> {
         let step_timeout = match self.step_timeout {
             None => None,
             Some(s) if s > 0.0 && s.is_finite() => Some(
@@ -54,17 +47,25 @@ impl IsolationArgs {
             ),
             Some(s) => bail!("--step-timeout needs a number of seconds > 0, not {s}"),
         };
-        let isolate = self.isolate || step_timeout.is_some() || (!self.in_process && !is_ours(md));
-        if !isolate {
-            return Ok(None);
-        }
-        let command = WorkerCommand::this_executable(&[WORKER_SUBCOMMAND])
+        let isolate = if self.isolate || step_timeout.is_some() {
+            Isolate::Always
+        } else if self.in_process {
+            Isolate::Never
+        } else {
+            Isolate::Foreign
+        };
+        let worker = WorkerCommand::this_executable(&[WORKER_SUBCOMMAND])
             .context("finding the tclrl executable to run FMU workers")?;
-        Ok(Some(IsolationOptions {
-            command,
+        Ok(IsolationPolicy {
+            isolate,
             step_timeout,
-            unpack_cache: Some(crate::cache::unpack_dir()),
-            forward_output: true,
-        }))
+            worker: Some(worker),
+        })
+    }
+
+    /// Isolation for the FMU described by `md` (see [`Self::policy`]), or
+    /// `None` to run it in process.
+    pub fn decide(&self, md: &fmi2::ModelDescription) -> Result<Option<IsolationOptions>> {
+        Ok(self.policy()?.decide(md, &crate::cache::unpack_dir())?)
     }
 }

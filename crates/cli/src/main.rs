@@ -3,9 +3,8 @@
 mod cache;
 mod env_cmd;
 mod experiments;
-mod feeder;
+mod export;
 mod fmu_cmd;
-mod fmu_warnings;
 mod isolation;
 mod run_size;
 mod simulate;
@@ -30,7 +29,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Export a Modelica model to an FMI 2.0 FMU (Co-Simulation and Model Exchange).
-    Export(feeder::ExportArgs),
+    Export(export::ExportArgs),
     /// Inspect or simulate any FMI 2.0 FMU (Co-Simulation or Model Exchange).
     #[command(subcommand)]
     Fmu(fmu_cmd::FmuCommand),
@@ -50,7 +49,7 @@ enum Command {
     /// Environment files: a commented template, and checks against a model.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
-    /// The cache of unpacked and exported FMUs.
+    /// The cache of unpacked and exported FMUs: dir, list, clean.
     #[command(subcommand)]
     Cache(cache::CacheCommand),
 }
@@ -115,7 +114,7 @@ fn parse_cli() -> Cli {
 
 fn run(command: Command) -> Result<()> {
     match command {
-        Command::Export(args) => feeder::export(&args),
+        Command::Export(args) => export::export(&args),
         Command::Fmu(cmd) => fmu_cmd::run(cmd),
         Command::Simulate(args) => simulate::run(&args),
         Command::Baseline(args) => experiments::baseline(&args),

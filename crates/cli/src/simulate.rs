@@ -166,7 +166,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         (None, k) => KSchedule::constant(k.unwrap_or(0.0))?,
     };
     let fmu_path = match (args.backend, &args.fmu) {
-        (BackendKind::Fmu, None) => Some(crate::feeder::ensure_feeder_fmu(false)?),
+        (BackendKind::Fmu, None) => Some(crate::env_cmd::feeder_fmu(false)?),
         (_, fmu) => fmu.clone(),
     };
     let mut inputs = Vec::new();
@@ -180,7 +180,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let fmu = match (args.backend, &fmu_path) {
         (BackendKind::Fmu, Some(p)) => {
             let fmu = crate::cache::open_fmu(p)?;
-            crate::fmu_warnings::summarise(p, fmu.model_description_warnings(), false);
+            env_model::warnings::summarise(p, fmu.model_description_warnings(), false);
             Some(fmu)
         }
         _ => None,

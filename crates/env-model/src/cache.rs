@@ -1,39 +1,27 @@
-//! Modelica sources exported to FMUs on first use, cached per user, and the
-//! feeder's own source embedded in the binary (so a front end without a
-//! checkout, such as the Python wheel, can still make the feeder's FMU).
-//!
-//! The user cache ([`cache_dir`]) holds only this, and [`clean_exports`]
-//! and `fmi2::unpack_cache::clean` remove only this (a user's files that
-//! happen to be there, with `TCLRL_CACHE_DIR=.` say, are left alone):
+//! The user cache ([`cache_dir`]) and what [`list`] and [`clean`] say is
+//! tclrl's in it. The cache holds only this, and [`clean`] removes only
+//! this (a user's files that happen to be there, with `TCLRL_CACHE_DIR=.`
+//! say, are left alone and listed as such):
 //!
 //! * `unpacked/`: FMUs unpacked once per archive by fmi2's unpack cache
 //!   ([`unpack_dir`]; its layout is in `fmi2::unpack_cache`: `<sha256>/`
 //!   holding a manifest, `<sha256>.lock`, `.tmp-<pid>-XXXXXX/`).
 //! * `fmus/<Class>-<key>.fmu`: FMUs exported from Modelica sources
-//!   ([`cached_export_with`]): `<Class>` the class name with every
-//!   character but ASCII letters and digits replaced by `_`, `<key>` 16
-//!   hex digits of the export key; made by tclrl's exporter (their
-//!   `generationTool`). `.<Class>-<key>.<pid>.tmp.fmu` while one is
+//!   ([`crate::cached_export`]): `<Class>` the class name with every
+//!   character but ASCII letters and digits replaced by `_`, `<key>` the
+//!   16 hex digits of [`crate::export_key`]; made by tclrl's exporter
+//!   (their `generationTool`). `.<Class>-<key>.<pid>.tmp.fmu` while one is
 //!   exported.
 //! * `sources/<name>-<digest>.mo`: the feeder source built into the binary
-//!   ([`embedded_feeder_fmu`]), `<digest>` the first 16 hex digits of the
-//!   file's own SHA-256 (`.<name>-<digest>.mo.tmp-<pid>-<n>.mo` while it is
-//!   written).
+//!   ([`crate::embedded_feeder_fmu`]), `<digest>` the first 16 hex digits
+//!   of the file's own SHA-256 (`.<name>-<digest>.mo.tmp-<pid>-<n>.mo`
+//!   while it is written).
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use sha2::{Digest, Sha256};
 
-use modelica_fmu::StructuralParameters;
-
 use crate::ModelError;
-
-/// `modelica/TCLGrid.mo`, the feeder's Modelica source, as built into this binary.
-pub const FEEDER_MODELICA: &str = include_str!("../../../modelica/TCLGrid.mo");
-
-/// The feeder's class in [`FEEDER_MODELICA`].
-pub const FEEDER_CLASS: &str = "TCLGrid.Feeder";
 
 /// Where exported models are cached: `$TCLRL_CACHE_DIR`, else
 /// `$XDG_CACHE_HOME/tclrl`, else `~/.cache/tclrl`.
@@ -50,23 +38,23 @@ pub fn cache_dir() -> PathBuf {
     }
 }
 
-/// Where FMUs are unpacked (fmi2's unpack cache).
-pub fn unpack_dir() -> PathBuf {
-    cache_dir().join("unpacked")
+/// Where FMUs are unpacked (fmi2's unpack cache) in the cache at `root`.
+pub fn unpack_dir(root: &Path) -> PathBuf {
+    root.join("unpacked")
 }
 
-fn hex(bytes: &[u8]) -> String {
+pub(crate) fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// Hex digits in an exported FMU's key and a source's digest.
-const KEY_HEX_DIGITS: usize = 16;
+pub(crate) const KEY_HEX_DIGITS: usize = 16;
 
 fn is_key(text: &str) -> bool {
     text.len() == KEY_HEX_DIGITS && text.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
 }
 
-/// `<Class>-<key>` as [`cached_export_with`] names an FMU.
+/// `<Class>-<key>` as [`crate::cached_export`] names an FMU.
 fn is_export_stem(stem: &str) -> bool {
     stem.rsplit_once('-').is_some_and(|(class, key)| {
         !class.is_empty()
@@ -112,7 +100,8 @@ fn is_source(name: &str, path: &Path) -> bool {
         return false;
     };
     is_key(digest)
-        && std::fs::read(path).is_ok_and(|text| hex(&Sha256::digest(&text)[..8]) == digest)
+        && std::fs::read(path)
+            .is_ok_and(|text| hex(&Sha256::digest(&text)[..KEY_HEX_DIGITS / 2]) == digest)
 }
 
 /// The pid of a partial source `.<name>-<digest>.mo.tmp-<pid>-<n>.mo`
@@ -126,24 +115,22 @@ fn partial_source_pid(name: &str) -> Option<&str> {
     (digest_ok && digits(pid) && digits(n)).then_some(pid)
 }
 
-/// What [`clean_exports`] did.
-#[derive(Debug, Default, Clone, PartialEq, Eq)]
-pub struct ExportsCleaned {
-    /// Exported FMUs, sources and partial writes of gone processes removed.
-    pub removed: Vec<PathBuf>,
-    /// Bytes they held.
-    pub bytes: u64,
-    /// Files in `fmus/` and `sources/` that are not of the cache's layout
-    /// (see the module docs): left as they are.
-    pub foreign: Vec<PathBuf>,
+/// What a file in `fmus/` or `sources/` is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Found {
+    Export,
+    Source,
+    /// A partial write; `alive`: of a running process.
+    Partial {
+        alive: bool,
+    },
+    Foreign,
 }
 
-/// Removes the exported FMUs (`fmus/`) and sources (`sources/`) of the
-/// cache at `root`, and only those (see the module docs). An exported FMU
-/// in use stays valid: a loaded library and an open archive outlive their
-/// file's removal, and the next run exports it again.
-pub fn clean_exports(root: &Path) -> Result<ExportsCleaned, ModelError> {
-    let mut report = ExportsCleaned::default();
+/// Every file of `fmus/` and `sources/` in the cache at `root`, sorted,
+/// with what it is and its size.
+fn export_files(root: &Path) -> Result<Vec<(PathBuf, Found, u64)>, ModelError> {
+    let mut found = Vec::new();
     for sub in ["fmus", "sources"] {
         let dir = root.join(sub);
         let entries = match std::fs::read_dir(&dir) {
@@ -169,171 +156,134 @@ pub fn clean_exports(root: &Path) -> Result<ExportsCleaned, ModelError> {
                 "fmus" => partial_export_pid(&name),
                 _ => partial_source_pid(&name),
             };
-            let ours = regular
-                && match (sub, partial) {
-                    (_, Some(pid)) => !alive(pid),
-                    ("fmus", None) => is_export(&name, &path),
-                    _ => is_source(&name, &path),
-                };
-            if ours {
+            let what = match (regular, sub, partial) {
+                (false, _, _) => Found::Foreign,
+                (_, _, Some(pid)) => Found::Partial { alive: alive(pid) },
+                (_, "fmus", None) if is_export(&name, &path) => Found::Export,
+                (_, "sources", None) if is_source(&name, &path) => Found::Source,
+                _ => Found::Foreign,
+            };
+            found.push((path, what, meta.map_or(0, |m| m.len())));
+        }
+    }
+    Ok(found)
+}
+
+/// What the cache holds that tclrl wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EntryKind {
+    /// An FMU unpacked by fmi2's unpack cache (`unpacked/<sha256>/`).
+    Unpacked,
+    /// An FMU exported from a Modelica source (`fmus/<Class>-<key>.fmu`).
+    Exported,
+    /// The built-in feeder source (`sources/<name>-<digest>.mo`).
+    Source,
+    /// A file being written by a running tclrl.
+    Partial,
+}
+
+impl std::fmt::Display for EntryKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            EntryKind::Unpacked => "unpacked",
+            EntryKind::Exported => "exported",
+            EntryKind::Source => "source",
+            EntryKind::Partial => "partial",
+        })
+    }
+}
+
+/// One thing the cache holds that tclrl wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CacheEntry {
+    pub kind: EntryKind,
+    pub path: PathBuf,
+    pub bytes: u64,
+}
+
+/// Everything in the cache at `root` that tclrl wrote (see the module
+/// docs), and nothing else: unpacked FMUs, exported FMUs, sources and
+/// partial writes of running processes (a partial write of a process that
+/// is gone is debris [`clean`] removes, listed too).
+pub fn list(root: &Path) -> Result<Vec<CacheEntry>, ModelError> {
+    let unpack = unpack_dir(root);
+    let mut entries: Vec<CacheEntry> = fmi2::unpack_cache::entries(&unpack)
+        .map_err(|e| ModelError::Cache {
+            path: unpack.clone(),
+            source: Box::new(e),
+        })?
+        .into_iter()
+        .map(|(path, bytes)| CacheEntry {
+            kind: EntryKind::Unpacked,
+            path,
+            bytes,
+        })
+        .collect();
+    for (path, found, bytes) in export_files(root)? {
+        let kind = match found {
+            Found::Export => EntryKind::Exported,
+            Found::Source => EntryKind::Source,
+            Found::Partial { .. } => EntryKind::Partial,
+            Found::Foreign => continue,
+        };
+        entries.push(CacheEntry { kind, path, bytes });
+    }
+    Ok(entries)
+}
+
+/// What [`clean`] did.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct Cleaned {
+    /// Unpacked FMUs removed.
+    pub unpacked: Vec<PathBuf>,
+    /// Exported FMUs, sources and partial writes of gone processes removed.
+    pub exports: Vec<PathBuf>,
+    /// Bytes they held.
+    pub bytes: u64,
+    /// Unpacked FMUs kept because a running tclrl is using them.
+    pub in_use: Vec<PathBuf>,
+    /// Files that are not of the cache's layout (see the module docs):
+    /// left as they are.
+    pub foreign: Vec<PathBuf>,
+}
+
+/// Removes what tclrl wrote into the cache at `root` and no running tclrl
+/// is using, and only that (see the module docs), then `fmus/` and
+/// `sources/` if that left them empty. The unpack cache's lock files stay
+/// (see `fmi2::unpack_cache::clean`). An exported FMU in use stays valid:
+/// a loaded library and an open archive outlive their file's removal, and
+/// the next run exports it again.
+pub fn clean(root: &Path) -> Result<Cleaned, ModelError> {
+    let unpack = unpack_dir(root);
+    let unpacked = fmi2::unpack_cache::clean(&unpack).map_err(|e| ModelError::Cache {
+        path: unpack.clone(),
+        source: Box::new(e),
+    })?;
+    let mut report = Cleaned {
+        unpacked: unpacked.removed,
+        bytes: unpacked.bytes,
+        in_use: unpacked.in_use,
+        foreign: unpacked.foreign,
+        ..Cleaned::default()
+    };
+    for (path, found, bytes) in export_files(root)? {
+        match found {
+            Found::Export | Found::Source | Found::Partial { alive: false } => {
                 std::fs::remove_file(&path).map_err(|e| ModelError::Io {
                     what: "removing",
                     path: path.clone(),
                     source: e,
                 })?;
-                report.bytes += meta.map_or(0, |m| m.len());
-                report.removed.push(path);
-            } else if partial.is_none() {
-                report.foreign.push(path);
+                report.bytes += bytes;
+                report.exports.push(path);
             }
+            Found::Partial { alive: true } => {}
+            Found::Foreign => report.foreign.push(path),
         }
     }
+    for sub in ["fmus", "sources"] {
+        // Fails, leaving it, unless empty.
+        let _ = std::fs::remove_dir(root.join(sub));
+    }
     Ok(report)
-}
-
-/// The FMU of `class` in `source`, exported on first use and again
-/// whenever the source or the exporter changes: the cache key hashes the
-/// source text, the class name, `exporter_id` (the CLI passes its binary's
-/// size and modification time, the Python module its extension's) and the
-/// crate version. Exporting compiles C, so it needs a C compiler (`$CC` or
-/// `cc`); a cached FMU does not.
-pub fn cached_export(
-    source: &Path,
-    class: &str,
-    exporter_id: &[u8],
-    quiet: bool,
-) -> Result<PathBuf, ModelError> {
-    cached_export_with(
-        source,
-        class,
-        &StructuralParameters::new(),
-        exporter_id,
-        quiet,
-    )
-}
-
-/// [`cached_export`] with structural parameters fixed at export (e.g.
-/// `n = 200`, the feeder's number of TCLs), which are part of the cache key.
-pub fn cached_export_with(
-    source: &Path,
-    class: &str,
-    structural: &StructuralParameters,
-    exporter_id: &[u8],
-    quiet: bool,
-) -> Result<PathBuf, ModelError> {
-    let text = infile::read(source, infile::MODELICA_SOURCE)?;
-    let mut h = Sha256::new();
-    h.update(&text);
-    h.update(class.as_bytes());
-    h.update(exporter_id);
-    h.update(env!("CARGO_PKG_VERSION").as_bytes());
-    for (name, value) in structural {
-        h.update(format!("\n{name}={value}").as_bytes());
-    }
-    let key = hex(&h.finalize()[..8]);
-    let dir = cache_dir().join("fmus");
-    let safe: String = class
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect();
-    let path = dir.join(format!("{safe}-{key}.fmu"));
-    if path.is_file() {
-        return Ok(path);
-    }
-    std::fs::create_dir_all(&dir).map_err(|e| ModelError::Io {
-        what: "creating",
-        path: dir.clone(),
-        source: e,
-    })?;
-    // Exported beside its final name and renamed into place: a concurrent
-    // process (another worker, another notebook) never opens half an FMU.
-    let tmp = dir.join(format!(".{safe}-{key}.{}.tmp.fmu", std::process::id()));
-    let started = Instant::now();
-    let exported = modelica_fmu::export_with(
-        source,
-        class,
-        structural,
-        &tmp,
-        &fmu_codegen::BuildOptions::default(),
-    )
-    .map_err(|e| ModelError::Export {
-        class: class.to_string(),
-        source_path: source.to_path_buf(),
-        source: Box::new(e),
-    });
-    if let Err(e) = exported {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(e);
-    }
-    std::fs::rename(&tmp, &path).map_err(|e| ModelError::Io {
-        what: "moving the FMU to",
-        path: path.clone(),
-        source: e,
-    })?;
-    if !quiet {
-        eprintln!(
-            "exported {class} from {} to {} in {:.2} s",
-            source.display(),
-            path.display(),
-            started.elapsed().as_secs_f64()
-        );
-    }
-    Ok(path)
-}
-
-/// The feeder's FMU exported from [`FEEDER_MODELICA`] into the cache on
-/// first use (the source is written to `<cache>/sources/` first, so export
-/// messages can point at its lines).
-pub fn embedded_feeder_fmu(exporter_id: &[u8], quiet: bool) -> Result<PathBuf, ModelError> {
-    embedded_feeder_fmu_sized(None, exporter_id, quiet)
-}
-
-/// [`embedded_feeder_fmu`] with `tcls` TCLs (the structural parameter `n`;
-/// None: the source's default, the paper's 20).
-pub fn embedded_feeder_fmu_sized(
-    tcls: Option<usize>,
-    exporter_id: &[u8],
-    quiet: bool,
-) -> Result<PathBuf, ModelError> {
-    let digest = hex(&Sha256::digest(FEEDER_MODELICA.as_bytes())[..8]);
-    let source = cache_dir()
-        .join("sources")
-        .join(format!("TCLGrid-{digest}.mo"));
-    let current = std::fs::read(&source).is_ok_and(|t| t == FEEDER_MODELICA.as_bytes());
-    if !current {
-        let dir = source.parent().unwrap_or(Path::new("."));
-        std::fs::create_dir_all(dir).map_err(|e| ModelError::Io {
-            what: "creating",
-            path: dir.to_path_buf(),
-            source: e,
-        })?;
-        outfile::write_atomic(&source, FEEDER_MODELICA.as_bytes())?;
-    }
-    let mut structural = StructuralParameters::new();
-    if let Some(n) = tcls {
-        structural.insert("n".to_string(), n as i64);
-    }
-    cached_export_with(&source, FEEDER_CLASS, &structural, exporter_id, quiet)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_embedded_feeder_source_declares_the_feeder_class() {
-        assert!(FEEDER_MODELICA.contains("package TCLGrid"));
-        assert!(FEEDER_MODELICA.contains("model Feeder"));
-    }
-
-    #[test]
-    fn a_missing_source_is_reported_with_its_path() {
-        let e = cached_export(Path::new("/nonexistent/M.mo"), "M", b"", true)
-            .err()
-            .unwrap();
-        assert!(
-            e.to_string().starts_with("reading /nonexistent/M.mo"),
-            "{e}"
-        );
-    }
 }

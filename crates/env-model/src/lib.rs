@@ -1,24 +1,44 @@
 //! The model an environment file runs on, resolved once for every front
-//! end (the `tclrl` CLI and the Python module): an FMU, a Modelica source
-//! exported on demand into a user cache, or the built-in native feeder; and
-//! a [`SimulatorFactory`] that makes one instance of it per worker.
+//! end (the `tclrl` CLI and the Python module) by a [`ModelResolver`]: an
+//! FMU (in process or isolated in worker processes), a Modelica source
+//! exported on demand into the user cache, or the built-in native feeder;
+//! a [`SimulatorFactory`] that makes one instance of it per worker, and
+//! its identity in a run's fingerprint.
+//!
+//! * [`resolver`]: the [`ModelResolver`] and its policy.
+//! * [`export`]: every export's key ([`export_key`], with the
+//!   [`ExporterIdentity`]) and the user cache's exports.
+//! * [`checkout`]: the project's `fmus/Feeder.fmu`.
+//! * [`cache`]: the user cache's layout, [`cache::list`] and [`cache::clean`].
+//! * [`isolation`]: when an FMU runs in worker processes.
+//! * [`warnings`]: an FMU's model-description warnings in one line.
 //!
 //! The messages are the CLI's: an error names the environment file (its
 //! label) and says what to give instead.
 
-mod cache;
+pub mod cache;
+pub mod checkout;
+pub mod export;
+mod identity;
+
+pub mod isolation;
+pub mod resolver;
+pub mod warnings;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use agent::{EnvSpec, SimulatorFactory};
+use agent::SimulatorFactory;
 use simulator::{Capabilities, SimError, Simulator, VariableTable};
 use tcl_model::NativeFeeder;
 
-pub use cache::{
-    cache_dir, cached_export, cached_export_with, clean_exports, embedded_feeder_fmu,
-    embedded_feeder_fmu_sized, unpack_dir, ExportsCleaned, FEEDER_CLASS, FEEDER_MODELICA,
+pub use cache::cache_dir;
+pub use export::{
+    cached_export, embedded_feeder_fmu, export_key, ExporterIdentity, FEEDER_CLASS, FEEDER_MODELICA,
 };
+pub use identity::native_identity;
+pub use isolation::{Isolate, IsolationPolicy};
+pub use resolver::{base_dir, Backend, EnvRequest, ModelResolver};
 
 /// The built-in models an environment file can name with `simulator = ...`.
 pub const BUILT_IN: &[&str] = &["native-feeder"];
@@ -78,19 +98,16 @@ pub enum ModelError {
     /// regular file or too large.
     #[error(transparent)]
     Input(#[from] infile::InputFileError),
-    /// The caller's way of finding the feeder FMU failed.
-    #[error(transparent)]
-    FeederFmu(Box<dyn std::error::Error + Send + Sync>),
-    /// The front end could not decide or set up how to isolate the FMU.
-    #[error(transparent)]
-    Isolation(Box<dyn std::error::Error + Send + Sync>),
-}
-
-/// Which feeder model `--backend` (or the Python `backend=`) asks for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Backend {
-    Native,
-    Fmu,
+    /// An FMU is to be isolated, but the front end has no worker to start.
+    #[error("no FMU worker to isolate the FMU in (this front end runs FMUs in process only)")]
+    NoWorker,
+    /// Reading or cleaning the unpack cache failed.
+    #[error("the unpack cache {}", path.display())]
+    Cache {
+        path: PathBuf,
+        #[source]
+        source: Box<fmi2::Fmi2Error>,
+    },
 }
 
 /// The model an environment file runs on.
@@ -144,25 +161,6 @@ fn check_interface(
 }
 
 impl Model {
-    /// Open an FMU (extracted once; every instance shares it), run
-    /// through its default interface.
-    pub fn open_fmu(path: &Path) -> Result<Model, ModelError> {
-        Model::open_fmu_with(path, None)
-    }
-
-    /// Open an FMU to run through `interface` (an environment file's
-    /// `interface`; None: the FMU's default), checked to be one it has.
-    pub fn open_fmu_with(
-        path: &Path,
-        interface: Option<agent::FmuInterface>,
-    ) -> Result<Model, ModelError> {
-        let fmu = fmi2::Fmu::open(path).map_err(|source| ModelError::Open {
-            path: path.to_path_buf(),
-            source: Box::new(source),
-        })?;
-        Model::from_fmu(fmu, path, interface)
-    }
-
     /// An FMU already opened (from `path`), to run through `interface`,
     /// checked to be one it has.
     pub fn from_fmu(
@@ -319,97 +317,6 @@ impl Model {
     }
 }
 
-/// Opens the FMU at a path through an interface (see [`Resolve::open_fmu`]).
-pub type FmuOpener<'a> =
-    dyn Fn(&Path, Option<agent::FmuInterface>) -> Result<Model, ModelError> + 'a;
-
-/// How to resolve an environment file's model besides the file itself.
-pub struct Resolve<'a> {
-    /// Names the file in messages (its path, or `<dict>`).
-    pub label: &'a str,
-    /// Relative `fmu` and `modelica.file` paths start here.
-    pub base_dir: &'a Path,
-    /// Use this FMU whatever the file names (`--fmu`).
-    pub fmu_override: Option<&'a Path>,
-    /// `--backend`: the feeder's FMU for `simulator = "native-feeder"`.
-    pub backend: Option<Backend>,
-    /// Where the feeder's FMU comes from (the CLI: the checkout's
-    /// `fmus/Feeder.fmu`; the Python module: [`embedded_feeder_fmu`]).
-    pub feeder_fmu: &'a dyn Fn() -> Result<PathBuf, ModelError>,
-    /// Identifies the exporter in the export cache's key (see [`cached_export`]).
-    pub exporter_id: &'a [u8],
-    /// No note on stderr after an export.
-    pub quiet: bool,
-    /// Opens an FMU the file (or the override) names, through the interface
-    /// asked for: [`Model::open_fmu_with`] in this process, or a front end's
-    /// own choice (the CLI isolates FMUs from other tools in workers).
-    pub open_fmu: &'a FmuOpener<'a>,
-}
-
-/// The directory holding an environment file (relative paths in it start there).
-pub fn base_dir(env_path: &Path) -> PathBuf {
-    env_path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
-}
-
-/// The model of `spec`: the override FMU first, then the feeder's FMU for
-/// the feeder's file under `Backend::Fmu`, then the file's `fmu`,
-/// `modelica` or `simulator`.
-pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
-    let interface = spec.interface;
-    if let Some(p) = how.fmu_override {
-        return (how.open_fmu)(p, interface);
-    }
-    let env = how.label.to_string();
-    let native_feeder = spec.simulator.as_deref() == Some("native-feeder");
-    match how.backend {
-        Some(Backend::Fmu) if native_feeder => {
-            return (how.open_fmu)(&(how.feeder_fmu)()?, interface)
-        }
-        Some(Backend::Native) if !native_feeder => {
-            return Err(ModelError::NativeNeedsNativeFeeder { env })
-        }
-        _ => {}
-    }
-    let sources = [
-        spec.fmu.is_some(),
-        spec.modelica.is_some(),
-        spec.simulator.is_some(),
-    ];
-    if sources.iter().filter(|&&s| s).count() > 1 {
-        return Err(ModelError::SeveralModels { env });
-    }
-    if let Some(fmu) = &spec.fmu {
-        return (how.open_fmu)(&how.base_dir.join(fmu), interface);
-    }
-    if let Some(m) = &spec.modelica {
-        let path = cached_export(
-            &how.base_dir.join(&m.file),
-            &m.model,
-            how.exporter_id,
-            how.quiet,
-        )?;
-        return (how.open_fmu)(&path, interface);
-    }
-    if interface.is_some() {
-        return Err(ModelError::InterfaceOfBuiltIn { env });
-    }
-    match spec.simulator.as_deref() {
-        Some("native-feeder") => Ok(Model::Native {
-            tcls: NATIVE_FEEDER_TCLS,
-        }),
-        Some(other) => Err(ModelError::NotBuiltIn {
-            env,
-            name: other.to_string(),
-            hint: did_you_mean::hint(other, BUILT_IN),
-            built_in: BUILT_IN.join(", "),
-        }),
-        None => Err(ModelError::NoModel { env }),
-    }
-}
-
 /// An error and its causes joined by ": ", leaving out a cause whose text
 /// is already shown (the libraries' messages often include their cause):
 /// how the CLI prints errors, and the text of the Python exceptions.
@@ -432,80 +339,6 @@ pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn spec(model: &str) -> EnvSpec {
-        EnvSpec::from_toml(&format!(
-            "{model}\n[time]\nstep = 1.0\nsteps = 2\n[[action]]\nvariable = \"k_in\"\nvalues = [0.0]\n[episode]\nreward = \"1\"\n"
-        ))
-        .unwrap()
-    }
-
-    fn how<'a>(feeder: &'a dyn Fn() -> Result<PathBuf, ModelError>) -> Resolve<'a> {
-        Resolve {
-            label: "env.toml",
-            base_dir: Path::new("."),
-            fmu_override: None,
-            backend: None,
-            feeder_fmu: feeder,
-            exporter_id: b"test",
-            quiet: true,
-            open_fmu: &Model::open_fmu_with,
-        }
-    }
-
-    fn no_feeder() -> Result<PathBuf, ModelError> {
-        panic!("the feeder FMU is not asked for")
-    }
-
-    #[test]
-    fn the_native_feeder_is_built_in_and_other_names_get_a_suggestion() {
-        let m = resolve(&spec("simulator = \"native-feeder\""), &how(&no_feeder)).unwrap();
-        assert!(matches!(m, Model::Native { tcls: 20 }));
-        assert!(m.variables().find("P_total").is_some());
-        let e = resolve(&spec("simulator = \"native-feder\""), &how(&no_feeder))
-            .err()
-            .unwrap();
-        let text = e.to_string();
-        assert!(
-            text.starts_with("env.toml: simulator = \"native-feder\" is not a built-in model")
-                && text.contains("native-feeder"),
-            "{text}"
-        );
-    }
-
-    #[test]
-    fn a_file_must_name_exactly_one_model() {
-        let e = resolve(&spec(""), &how(&no_feeder)).err().unwrap();
-        assert!(matches!(e, ModelError::NoModel { .. }), "{e}");
-        let e = resolve(
-            &spec("simulator = \"native-feeder\"\nfmu = \"x.fmu\""),
-            &how(&no_feeder),
-        )
-        .err()
-        .unwrap();
-        assert!(matches!(e, ModelError::SeveralModels { .. }), "{e}");
-    }
-
-    #[test]
-    fn backend_fmu_asks_for_the_feeder_fmu_and_reports_why_it_cannot_open() {
-        let feeder = || Ok(PathBuf::from("/nonexistent/Feeder.fmu"));
-        let mut h = how(&feeder);
-        h.backend = Some(Backend::Fmu);
-        let e = resolve(&spec("simulator = \"native-feeder\""), &h)
-            .err()
-            .unwrap();
-        let chain = error_chain(&e);
-        assert!(
-            chain.starts_with("opening /nonexistent/Feeder.fmu: "),
-            "{chain}"
-        );
-        h.backend = Some(Backend::Native);
-        let e = resolve(&spec("fmu = \"x.fmu\""), &h).err().unwrap();
-        assert!(
-            matches!(e, ModelError::NativeNeedsNativeFeeder { .. }),
-            "{e}"
-        );
-    }
 
     #[test]
     fn error_chain_leaves_out_causes_already_in_the_message() {

@@ -412,6 +412,24 @@ fn is_entry(root: &Path, name: &str, path: &Path) -> bool {
             || fs::symlink_metadata(root.join(format!("{name}.lock"))).is_ok_and(|m| m.is_file()))
 }
 
+/// The complete entries of the cache at `root` (unpacked archives, see
+/// the module docs) with the bytes each holds, sorted; nothing else found
+/// there. A missing cache is empty.
+pub fn entries(root: &Path) -> Result<Vec<(PathBuf, u64)>, Fmi2Error> {
+    let dir = match fs::read_dir(root) {
+        Ok(d) => d,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io_err(root)(e)),
+    };
+    let mut found: Vec<(PathBuf, u64)> = dir
+        .flatten()
+        .filter(|e| is_entry(root, &e.file_name().to_string_lossy(), &e.path()))
+        .map(|e| (e.path(), dir_size(&e.path())))
+        .collect();
+    found.sort();
+    Ok(found)
+}
+
 /// Remove every unpacked archive of the cache at `root` that no process is
 /// using, and stale partial unpacks. Only the cache's own entries are
 /// touched (see the module docs); anything else found in `root` is listed

@@ -7,27 +7,36 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use agent::{Binning, EnvConfig, EnvSpec};
-use env_model::{Model, ModelError, Resolve};
+use env_model::{EnvRequest, Isolate, IsolationPolicy, Model, ModelError, ModelResolver};
+use fmu_worker::WorkerCommand;
 use pyo3::prelude::*;
 use simulator::Simulator;
 
 use crate::errors::{agent_error, config_error, model_error};
 
-/// Size and modification time of this extension module: a rebuilt
-/// exporter exports cached Modelica sources again.
-fn exporter_id(py: Python<'_>) -> Vec<u8> {
-    let mut id = b"tclrl-py".to_vec();
-    let file = py
-        .import("tclrl._core")
-        .and_then(|m| m.getattr("__file__"))
-        .and_then(|f| f.extract::<PathBuf>());
-    if let Some(meta) = file.ok().and_then(|p| std::fs::metadata(p).ok()) {
-        id.extend(meta.len().to_le_bytes());
-        if let Ok(m) = meta.modified() {
-            id.extend(format!("{m:?}").as_bytes());
+/// The module's model resolver: the user cache, this build's exporter,
+/// no project (the feeder comes from the source built into the module).
+/// `isolate`: every FMU in worker processes of its own, each this
+/// interpreter serving as the worker (`python -m tclrl._worker`, see
+/// `tclrl/_worker.py`), or `$TCLRL_FMU_WORKER` if set; else in process.
+fn resolver(py: Python<'_>, isolate: bool) -> PyResult<ModelResolver> {
+    let isolation = if isolate {
+        let worker = match std::env::var_os(WorkerCommand::ENV).filter(|p| !p.is_empty()) {
+            Some(p) => WorkerCommand::binary(p),
+            None => WorkerCommand {
+                program: py.import("sys")?.getattr("executable")?.extract()?,
+                args: vec!["-m".into(), "tclrl._worker".into()],
+            },
+        };
+        IsolationPolicy {
+            isolate: Isolate::Always,
+            step_timeout: None,
+            worker: Some(worker),
         }
-    }
-    id
+    } else {
+        IsolationPolicy::in_process()
+    };
+    Ok(ModelResolver::new(isolation))
 }
 
 /// Parse the feeder settings (the `[env]` keys of the feeder configs):
@@ -107,25 +116,17 @@ impl PySpec {
         label: String,
         base_dir: &Path,
         fmu: Option<PathBuf>,
+        isolate: bool,
     ) -> PyResult<PySpec> {
-        let id = exporter_id(py);
-        let feeder = || env_model::embedded_feeder_fmu(&id, false);
+        let resolver = resolver(py, isolate)?;
+        let request = EnvRequest {
+            label: &label,
+            base_dir,
+            fmu_override: fmu.as_deref(),
+            backend: None,
+        };
         let model = py
-            .detach(|| {
-                env_model::resolve(
-                    &spec,
-                    &Resolve {
-                        label: &label,
-                        base_dir,
-                        fmu_override: fmu.as_deref(),
-                        backend: None,
-                        feeder_fmu: &feeder,
-                        exporter_id: &id,
-                        quiet: false,
-                        open_fmu: &Model::open_fmu_with,
-                    },
-                )
-            })
+            .detach(|| resolver.resolve(&spec, &request))
             .map_err(|e| model_error(&e))?;
         PySpec::new(spec, model, label)
     }
@@ -172,15 +173,17 @@ impl PySpec {
     /// native feeder or of the exported one (default 20; an FMU given by
     /// `fmu` has its own). As in the CLI's experiments, the settings are
     /// the paper's for 20 TCLs and their reference powers and power bins
-    /// scale with the feeder's size.
+    /// scale with the feeder's size. `isolate`: the FMU in worker
+    /// processes (see [`resolver`]).
     #[staticmethod]
-    #[pyo3(signature = (backend, settings, fmu=None, tcls=None))]
+    #[pyo3(signature = (backend, settings, fmu=None, tcls=None, isolate=false))]
     fn feeder(
         py: Python<'_>,
         backend: &str,
         settings: &str,
         fmu: Option<PathBuf>,
         tcls: Option<i64>,
+        isolate: bool,
     ) -> PyResult<PySpec> {
         let cfg = feeder_settings(settings)?;
         let tcls = tcls
@@ -208,13 +211,16 @@ impl PySpec {
                     "tcls= and fmu= together: the FMU has its own number of TCLs (drop fmu= to export the feeder with tcls TCLs)",
                 ))
             }
-            ("fmu", Some(path)) => Model::open_fmu(&path).map_err(|e| model_error(&e))?,
-            ("fmu", None) => {
-                let id = exporter_id(py);
-                let path = py
-                    .detach(|| env_model::embedded_feeder_fmu_sized(tcls, &id, false))
-                    .map_err(|e| model_error(&e))?;
-                Model::open_fmu(&path).map_err(|e| model_error(&e))?
+            ("fmu", fmu) => {
+                let resolver = resolver(py, isolate)?;
+                py.detach(|| {
+                    let path = match fmu {
+                        Some(path) => path,
+                        None => resolver.embedded_feeder_fmu(tcls)?,
+                    };
+                    resolver.open_fmu(&path, None)
+                })
+                .map_err(|e| model_error(&e))?
             }
             (other, _) => {
                 return Err(config_error(format!(
@@ -239,32 +245,39 @@ impl PySpec {
     }
 
     /// An environment file (`tclrl env template`), its model resolved as by
-    /// the CLI; `fmu` replaces the file's model.
+    /// the CLI; `fmu` replaces the file's model; `isolate`: its FMU in
+    /// worker processes.
     #[staticmethod]
-    #[pyo3(signature = (path, fmu=None))]
-    fn from_file(py: Python<'_>, path: PathBuf, fmu: Option<PathBuf>) -> PyResult<PySpec> {
+    #[pyo3(signature = (path, fmu=None, isolate=false))]
+    fn from_file(
+        py: Python<'_>,
+        path: PathBuf,
+        fmu: Option<PathBuf>,
+        isolate: bool,
+    ) -> PyResult<PySpec> {
         let label = path.display().to_string();
         let text = infile::read_to_string(&path, infile::SETTINGS)
             .map_err(|e| model_error(&ModelError::from(e)))?;
         let spec = EnvSpec::from_toml(&text)
             .map_err(|e| config_error(format!("{label}: not a valid environment file: {e}")))?;
-        Self::resolve(py, spec, label, &env_model::base_dir(&path), fmu)
+        Self::resolve(py, spec, label, &env_model::base_dir(&path), fmu, isolate)
     }
 
     /// An environment file's content as JSON (a parsed TOML document);
     /// relative paths start at `base_dir`.
     #[staticmethod]
-    #[pyo3(signature = (json, base_dir, fmu=None))]
+    #[pyo3(signature = (json, base_dir, fmu=None, isolate=false))]
     fn from_json(
         py: Python<'_>,
         json: &str,
         base_dir: PathBuf,
         fmu: Option<PathBuf>,
+        isolate: bool,
     ) -> PyResult<PySpec> {
         let label = "<dict>".to_string();
         let spec: EnvSpec = serde_json::from_str(json)
             .map_err(|e| config_error(format!("{label}: not a valid environment file: {e}")))?;
-        Self::resolve(py, spec, label, &base_dir, fmu)
+        Self::resolve(py, spec, label, &base_dir, fmu, isolate)
     }
 
     /// The environment file of this environment (the feeder's settings

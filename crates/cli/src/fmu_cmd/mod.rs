@@ -58,7 +58,7 @@ pub fn run(cmd: FmuCommand) -> Result<()> {
                 .with_context(|| format!("reading {}", fmu.display()))?;
             print!("{}", info::info(&archive));
             for p in archive.warnings() {
-                eprintln!("warning: {}", crate::fmu_warnings::located(&fmu, p));
+                eprintln!("warning: {}", env_model::warnings::located(&fmu, p));
             }
             Ok(())
         }

@@ -131,7 +131,7 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     check_files(args)?;
     let archive = fmi2::FmuArchive::read(&args.fmu)
         .with_context(|| format!("reading {}", args.fmu.display()))?;
-    crate::fmu_warnings::summarise(&args.fmu, archive.warnings(), false);
+    env_model::warnings::summarise(&args.fmu, archive.warnings(), false);
     let mut options = options(args)?;
     let plan = SimulationPlan::new(archive.model_description(), &options)?;
     check_size(&plan, args.force)?;

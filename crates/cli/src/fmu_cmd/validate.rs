@@ -16,7 +16,7 @@ pub fn run(fmu: &Path, smoke: bool, steps: u64, isolation: &IsolationArgs) -> Re
     let problems =
         fmi2::validate_fmu(fmu).with_context(|| format!("validating {}", fmu.display()))?;
     for p in &problems {
-        println!("{}", crate::fmu_warnings::located(fmu, p));
+        println!("{}", env_model::warnings::located(fmu, p));
     }
     if problems.is_empty() {
         println!(
