@@ -48,6 +48,20 @@ impl IsolationPolicy {
         }
     }
 
+    /// Every FMU isolated in workers of `worker` (or of `$TCLRL_FMU_WORKER`
+    /// when set), no timeout.
+    pub fn always(worker: WorkerCommand) -> Self {
+        let worker = match std::env::var_os(WorkerCommand::ENV).filter(|p| !p.is_empty()) {
+            Some(p) => WorkerCommand::binary(p),
+            None => worker,
+        };
+        IsolationPolicy {
+            isolate: Isolate::Always,
+            step_timeout: None,
+            worker: Some(worker),
+        }
+    }
+
     /// How to isolate the FMU described by `md` (workers opening it through
     /// the unpack cache at `unpack_cache`), or `None` to run it in process.
     pub fn decide(

@@ -12,6 +12,8 @@
 //! * [`cache`]: the user cache's layout, [`cache::list`] and [`cache::clean`].
 //! * [`isolation`]: when an FMU runs in worker processes.
 //! * [`warnings`]: an FMU's model-description warnings in one line.
+//! * [`Model::claim_instance`]: one instance at a time of an FMU that
+//!   allows one per process.
 //!
 //! The messages are the CLI's: an error names the environment file (its
 //! label) and says what to give instead.
@@ -20,6 +22,7 @@ pub mod cache;
 pub mod checkout;
 pub mod export;
 mod identity;
+mod instances;
 
 pub mod isolation;
 pub mod resolver;
@@ -37,6 +40,7 @@ pub use export::{
     cached_export, embedded_feeder_fmu, export_key, ExporterIdentity, FEEDER_CLASS, FEEDER_MODELICA,
 };
 pub use identity::native_identity;
+pub use instances::InstanceGuard;
 pub use isolation::{Isolate, IsolationPolicy};
 pub use resolver::{base_dir, Backend, EnvRequest, ModelResolver};
 
@@ -98,6 +102,8 @@ pub enum ModelError {
     /// regular file or too large.
     #[error(transparent)]
     Input(#[from] infile::InputFileError),
+    #[error("{model}: the FMU declares canBeInstantiatedOnlyOncePerProcess and an instance of it is alive in this process")]
+    InstanceAlive { model: String },
     /// An FMU is to be isolated, but the front end has no worker to start.
     #[error("no FMU worker to isolate the FMU in (this front end runs FMUs in process only)")]
     NoWorker,

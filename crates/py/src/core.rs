@@ -3,10 +3,11 @@
 //! reset, and the episode seeds.
 
 use agent::{AgentError, Env, StepResult};
+use env_model::InstanceGuard;
 use simulator::Simulator;
 
 use crate::errors::{kind_of, raise, Kind};
-use crate::spec::{InstanceGuard, PySpec};
+use crate::spec::PySpec;
 
 /// Why a step did not happen.
 pub enum StepError {

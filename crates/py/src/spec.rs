@@ -2,12 +2,10 @@
 //! with its model resolved and checked once; every `Env` and `VecEnv` is
 //! made from one.
 
-use std::collections::HashSet;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 use agent::{Binning, EnvConfig, EnvSpec};
-use env_model::{EnvRequest, Isolate, IsolationPolicy, Model, ModelError, ModelResolver};
+use env_model::{EnvRequest, InstanceGuard, IsolationPolicy, Model, ModelError, ModelResolver};
 use fmu_worker::WorkerCommand;
 use pyo3::prelude::*;
 use simulator::Simulator;
@@ -16,27 +14,18 @@ use crate::errors::{agent_error, config_error, model_error};
 
 /// The module's model resolver: the user cache, this build's exporter,
 /// no project (the feeder comes from the source built into the module).
-/// `isolate`: every FMU in worker processes of its own, each this
-/// interpreter serving as the worker (`python -m tclrl._worker`, see
-/// `tclrl/_worker.py`), or `$TCLRL_FMU_WORKER` if set; else in process.
+/// `isolate`: every FMU in worker processes of its own, this interpreter
+/// serving as the worker (`python -m tclrl._worker`, see
+/// `tclrl/_worker.py`); else in process.
 fn resolver(py: Python<'_>, isolate: bool) -> PyResult<ModelResolver> {
-    let isolation = if isolate {
-        let worker = match std::env::var_os(WorkerCommand::ENV).filter(|p| !p.is_empty()) {
-            Some(p) => WorkerCommand::binary(p),
-            None => WorkerCommand {
-                program: py.import("sys")?.getattr("executable")?.extract()?,
-                args: vec!["-m".into(), "tclrl._worker".into()],
-            },
-        };
-        IsolationPolicy {
-            isolate: Isolate::Always,
-            step_timeout: None,
-            worker: Some(worker),
-        }
-    } else {
-        IsolationPolicy::in_process()
+    if !isolate {
+        return Ok(ModelResolver::new(IsolationPolicy::in_process()));
+    }
+    let worker = WorkerCommand {
+        program: py.import("sys")?.getattr("executable")?.extract()?,
+        args: vec!["-m".into(), "tclrl._worker".into()],
     };
-    Ok(ModelResolver::new(isolation))
+    Ok(ModelResolver::new(IsolationPolicy::always(worker)))
 }
 
 /// Parse the feeder settings (the `[env]` keys of the feeder configs):
@@ -66,26 +55,6 @@ fn feeder_settings(json: &str) -> PyResult<EnvConfig> {
 
 /// The largest feeder `tcls=` takes (the CLI's `--tcls` bound).
 const MAX_TCLS: usize = 100_000;
-
-/// FMUs that allow one instance per process and have one alive.
-static LIVE_SINGLE_INSTANCE: Mutex<Option<HashSet<PathBuf>>> = Mutex::new(None);
-
-/// Held while an instance of a one-instance-per-process FMU is alive.
-pub struct InstanceGuard(Option<PathBuf>);
-
-impl Drop for InstanceGuard {
-    fn drop(&mut self) {
-        if let Some(p) = self.0.take() {
-            if let Some(set) = LIVE_SINGLE_INSTANCE
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .as_mut()
-            {
-                set.remove(&p);
-            }
-        }
-    }
-}
 
 /// An environment ready to be instantiated.
 #[pyclass(module = "tclrl._core", name = "Spec", frozen)]
@@ -134,22 +103,11 @@ impl PySpec {
     /// One more instance of the model; for a model that allows one
     /// instance per process, refused while another is alive.
     pub fn instantiate(&self) -> PyResult<(Box<dyn Simulator>, InstanceGuard)> {
-        let mut guard = InstanceGuard(None);
-        if let Model::Fmu { path, .. } = &self.model {
-            if self.model.capabilities().one_instance_per_process {
-                let mut live = LIVE_SINGLE_INSTANCE
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner());
-                let set = live.get_or_insert_with(HashSet::new);
-                if !set.insert(path.clone()) {
-                    return Err(crate::errors::ModelError::new_err(format!(
-                        "{}: the FMU declares canBeInstantiatedOnlyOncePerProcess and an instance of it is alive in this process: close() that environment first, or run each sub-environment in its own process (gymnasium.vector.AsyncVectorEnv over tclrl.FmuEnv)",
-                        self.model.describe()
-                    )));
-                }
-                guard.0 = Some(path.clone());
-            }
-        }
+        let guard = self.model.claim_instance().map_err(|e| {
+            crate::errors::ModelError::new_err(format!(
+                "{e}: close() that environment first, or run each sub-environment in its own process (gymnasium.vector.AsyncVectorEnv over tclrl.FmuEnv)"
+            ))
+        })?;
         let sim = self
             .model
             .instantiate()
