@@ -287,3 +287,47 @@ pub fn clean(root: &Path) -> Result<Cleaned, ModelError> {
     }
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn list_and_clean_see_only_what_tclrl_writes() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        let text = b"package P end P;";
+        let digest = hex(&Sha256::digest(text)[..KEY_HEX_DIGITS / 2]);
+        let source = root.join(format!("sources/P-{digest}.mo"));
+        // A partial export of a process that is gone (no pid is this large).
+        let partial = root.join("fmus/.M-0123456789abcdef.4294967295.tmp.fmu");
+        let users = [
+            root.join("sources/Mine.mo"),
+            root.join("fmus/notes.txt"),
+            root.join("README.md"),
+        ];
+        for p in [&source, &partial].into_iter().chain(&users) {
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, text).unwrap();
+        }
+        let listed: Vec<(EntryKind, PathBuf)> = list(root)
+            .unwrap()
+            .into_iter()
+            .map(|e| (e.kind, e.path))
+            .collect();
+        assert_eq!(
+            listed,
+            [
+                (EntryKind::Partial, partial.clone()),
+                (EntryKind::Source, source.clone())
+            ]
+        );
+        let report = clean(root).unwrap();
+        assert_eq!(report.exports, [partial.clone(), source.clone()]);
+        assert_eq!(report.foreign, [users[1].clone(), users[0].clone()]);
+        assert!(list(root).unwrap().is_empty());
+        for p in &users {
+            assert_eq!(std::fs::read(p).unwrap(), text, "{}", p.display());
+        }
+    }
+}
