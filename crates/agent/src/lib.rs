@@ -1,7 +1,6 @@
 //! Tabular reinforcement learning over any model behind the
-//! [`simulator::Simulator`] interface (any FMU, the native feeder), and the
-//! science of Lukianykhin & Bogodorova (2020) as one environment among
-//! others.
+//! [`simulator::Simulator`] interface (any FMU, the native feeder). The
+//! paper's feeder is one environment among others (crate `feeder`).
 //!
 //! # Design
 //!
@@ -14,13 +13,6 @@
 //!   compiled from a spec for one simulator: names resolved to ids and
 //!   expressions bound to value slots once; the reset strategy (snapshot,
 //!   `fmi2Reset`, re-instantiation) follows the model's capabilities.
-//! * [`feeder`] holds the paper's feeder settings ([`feeder::EnvConfig`],
-//!   the `[env]` of the old configs) and their exact translation onto
-//!   `examples/feeder/env.toml`: reward `-1000 (APL - RPL)^2`, episode end
-//!   with -1000 when `APL > RPL + 1` in learning episodes only (our choice,
-//!   [`feeder::Termination::TrainingOnly`]: evaluation episodes run the
-//!   whole window, since the uncontrolled deterministic feeder overshoots
-//!   at t = 37 s), MSE over the window (initial sample included).
 //! * [`qlearn::QLearner`] is tabular Q-learning (defaults: the paper's
 //!   Table 3); [`discretize`] holds the binning strategies of the paper's
 //!   Table 4 behind one [`discretize::Discretizer`] trait and the
@@ -72,10 +64,9 @@ pub mod env;
 pub mod error;
 pub mod experiment;
 pub mod expr;
-pub mod feeder;
 pub mod file_name;
-#[cfg(test)]
-pub(crate) mod mock;
+#[cfg(any(test, feature = "mock"))]
+pub mod mock;
 pub mod output;
 pub(crate) mod parameter_check;
 pub mod plot;
@@ -91,14 +82,10 @@ pub use discretize::{
 pub use env::{Compiled, Env, StepResult, Trajectory};
 pub use error::AgentError;
 pub use experiment::{
-    feeder_size, paper_constant_ks, run_baseline, run_baseline_env, run_sweep, run_sweep_env,
-    run_train, run_train_env, BaselineConfig, CompetingConfig, CompetingSummary, HistorySource,
-    KStats, NoProgress, Progress, RepeatSummary, RunContext, SimulatorFactory, SweepConfig,
-    SweepSummary, TrainConfig, TrainSummary, ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES,
+    run_baseline_env, run_constant, run_q_learning, run_sweep_env, run_train_env, CompetingSummary,
+    ConfigFile, ConstantRun, KStats, NoProgress, Progress, RepeatSummary, RunContext,
+    SimulatorFactory, SweepSummary, TrainSummary, ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES,
     QTABLE_ENTRY_BYTES,
-};
-pub use feeder::{
-    EnvConfig, InitMode, InitialSwitches, InitialTemperatures, RplProfile, Termination, PAPER_TCLS,
 };
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};

@@ -98,7 +98,7 @@ pub fn fmu_model(
 pub fn model_identity(model: &Model) -> Result<agent::SimulatorIdentity> {
     match (model.fmu_path(), model.model_description()) {
         (Some(path), Some(md)) => crate::experiments::fmu_identity(path, md),
-        _ => Ok(crate::experiments::native_identity(agent::PAPER_TCLS)),
+        _ => Ok(crate::experiments::native_identity(::feeder::PAPER_TCLS)),
     }
 }
 

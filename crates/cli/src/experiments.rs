@@ -315,7 +315,7 @@ fn seed_of(value: &impl Serialize) -> u64 {
 fn run_experiment<C, S>(
     args: &ExperimentArgs,
     name: &str,
-    run: impl FnOnce(&C, &RunContext) -> Result<S, agent::AgentError>,
+    run: impl FnOnce(&C, &RunContext) -> Result<S, ::feeder::FeederError>,
     report: impl FnOnce(&S) -> String,
 ) -> Result<()>
 where
@@ -479,21 +479,21 @@ fn sweep_report(s: &agent::SweepSummary) -> String {
 pub fn baseline(args: &ExperimentArgs) -> Result<()> {
     match &args.env {
         Some(e) => run_env_experiment(args, e, "baseline", agent::run_baseline_env, sweep_report),
-        None => run_experiment(args, "baseline", agent::run_baseline, sweep_report),
+        None => run_experiment(args, "baseline", ::feeder::run_baseline, sweep_report),
     }
 }
 
 pub fn sweep(args: &ExperimentArgs) -> Result<()> {
     match &args.env {
         Some(e) => run_env_experiment(args, e, "sweep", agent::run_sweep_env, sweep_report),
-        None => run_experiment(args, "sweep", agent::run_sweep, sweep_report),
+        None => run_experiment(args, "sweep", ::feeder::run_sweep, sweep_report),
     }
 }
 
 pub fn train(args: &ExperimentArgs) -> Result<()> {
     match &args.env {
         Some(e) => run_env_experiment(args, e, "train", agent::run_train_env, train_report),
-        None => run_experiment(args, "train", agent::run_train, train_report),
+        None => run_experiment(args, "train", ::feeder::run_train, train_report),
     }
 }
 
@@ -551,7 +551,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
     let (factory, simulator) = feeder_model(
         args.backend,
         args.fmu.as_deref(),
-        agent::PAPER_TCLS,
+        ::feeder::PAPER_TCLS,
         args.quiet,
         &args.isolation,
     )?;
@@ -582,7 +582,7 @@ pub fn reproduce(args: &ReproduceArgs) -> Result<()> {
 /// `tclrl sensitivity`: always on the native model (two of the variants,
 /// `u` re-drawn during a run and the tap changer, exist only there).
 pub fn sensitivity(args: &SensitivityArgs) -> Result<()> {
-    let n_tcl = agent::PAPER_TCLS;
+    let n_tcl = ::feeder::PAPER_TCLS;
     let factory =
         move || -> Result<Box<dyn Simulator>, SimError> { Ok(Box::new(NativeFeeder::new(n_tcl))) };
     let bars = Bars::new();
@@ -626,10 +626,10 @@ mod tests {
 
     #[test]
     fn dotted_keys_reach_nested_tables() {
-        let mut v = toml::Value::try_from(agent::TrainConfig::default()).unwrap();
+        let mut v = toml::Value::try_from(::feeder::TrainConfig::default()).unwrap();
         set_dotted(&mut v, "env.dt", toml::Value::Float(5.0)).unwrap();
         set_dotted(&mut v, "competing.enabled", toml::Value::Boolean(false)).unwrap();
-        let cfg: agent::TrainConfig = toml::from_str(&toml::to_string(&v).unwrap()).unwrap();
+        let cfg: ::feeder::TrainConfig = toml::from_str(&toml::to_string(&v).unwrap()).unwrap();
         assert_eq!(cfg.env.dt, 5.0);
         assert!(!cfg.competing.enabled);
     }

@@ -3,9 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
+use ::feeder::FmuBackend;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use fmu_backend::FmuBackend;
 use outfile::AtomicFile;
 use tcl_model::{Backend, BackendError, Feeder, FeederParams};
 

@@ -252,8 +252,8 @@ impl Model {
     pub fn variables(&self) -> VariableTable {
         match self {
             Model::Native { tcls } => NativeFeeder::new(*tcls).variables().clone(),
-            Model::Fmu { fmu, .. } => fmu_backend::variable_table(fmu.model_description()),
-            Model::Isolated { md, .. } => fmu_backend::variable_table(md),
+            Model::Fmu { fmu, .. } => fmu_simulator::variable_table(fmu.model_description()),
+            Model::Isolated { md, .. } => fmu_simulator::variable_table(md),
         }
     }
 
@@ -263,16 +263,16 @@ impl Model {
             Model::Fmu { fmu, interface, .. } => {
                 let md = fmu.model_description();
                 match interface.or_else(|| fmi2::default_interface(md)) {
-                    Some(i) => fmu_backend::capabilities_of(md, i),
-                    None => fmu_backend::capabilities(md),
+                    Some(i) => fmu_simulator::capabilities_of(md, i),
+                    None => fmu_simulator::capabilities(md),
                 }
             }
             // Each instance has a process of its own.
             Model::Isolated { md, interface, .. } => Capabilities {
                 one_instance_per_process: false,
                 ..match interface.or_else(|| fmi2::default_interface(md)) {
-                    Some(i) => fmu_backend::capabilities_of(md, i),
-                    None => fmu_backend::capabilities(md),
+                    Some(i) => fmu_simulator::capabilities_of(md, i),
+                    None => fmu_simulator::capabilities(md),
                 }
             },
         }
@@ -285,7 +285,7 @@ impl Model {
         let fmu: Box<dyn Simulator> = match self {
             Model::Native { tcls } => return Ok(Box::new(NativeFeeder::new(*tcls))),
             Model::Fmu { fmu, interface, .. } => {
-                Box::new(fmu_backend::FmuSimulator::with_interface(
+                Box::new(fmu_simulator::FmuSimulator::with_interface(
                     fmu.clone(),
                     *interface,
                     me_driver::DriverOptions::default(),

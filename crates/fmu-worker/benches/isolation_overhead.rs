@@ -1,6 +1,6 @@
 //! What isolation costs (docs/benchmarks.md, "Crash isolation"): the same
 //! FMU driven through `simulator::Simulator` in process
-//! (`fmu_backend::FmuSimulator`) and in a worker process
+//! (`fmu_simulator::FmuSimulator`) and in a worker process
 //! (`IsolatedSimulator`), in paired rounds (in process, isolated, isolated,
 //! in process, ...: the machine is shared and noisy), medians reported.
 //!
@@ -162,7 +162,7 @@ fn main() {
             .model_description()
             .clone();
         let fmu = Arc::new(fmi2::Fmu::open(&case.fmu).unwrap());
-        let mut local = fmu_backend::FmuSimulator::new(fmu).unwrap();
+        let mut local = fmu_simulator::FmuSimulator::new(fmu).unwrap();
         let mut remote = IsolatedSimulator::spawn(&case.fmu, &md, &options).unwrap();
         prepared(&mut local);
         prepared(&mut remote);

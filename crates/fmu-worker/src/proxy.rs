@@ -84,11 +84,11 @@ impl IsolatedSimulator {
                 })
             }
         }
-        let caps = fmu_backend::capabilities_of(md, interface);
+        let caps = fmu_simulator::capabilities_of(md, interface);
         Ok(IsolatedSimulator {
             conn,
             model_name: md.model_name.clone(),
-            vars: fmu_backend::variable_table(md),
+            vars: fmu_simulator::variable_table(md),
             caps: Capabilities {
                 // Each instance has a process of its own.
                 one_instance_per_process: false,

@@ -21,7 +21,7 @@ use fmi2::{
     Fmu, InstanceOptions, Interface, LogRecord, OpenOptions, Recorder, SimulationEnd,
     SimulationOptions, SimulationPlan,
 };
-use fmu_backend::{FmuSimulator, SimulatorHooks};
+use fmu_simulator::{FmuSimulator, SimulatorHooks};
 use simulator::{SimError, Simulator, StepOutcome, VarId};
 
 use crate::black_box::{self, Announced, BlackBox, SharedBlackBox};

@@ -166,7 +166,7 @@ fn an_isolated_fmu_gives_the_in_process_values_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
     let fmu_path = common::faulty_fmu(dir.path());
     let fmu = Arc::new(fmi2::Fmu::open(&fmu_path).unwrap());
-    let mut local = fmu_backend::FmuSimulator::new(fmu).unwrap();
+    let mut local = fmu_simulator::FmuSimulator::new(fmu).unwrap();
     let mut remote = IsolatedSimulator::spawn(&fmu_path, &md(&fmu_path), &isolation()).unwrap();
     assert_ne!(remote.worker_pid(), std::process::id());
     let sims: [&mut dyn Simulator; 2] = [&mut local, &mut remote];

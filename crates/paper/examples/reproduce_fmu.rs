@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use agent::NoProgress;
-use fmu_backend::FmuSimulator;
+use fmu_simulator::FmuSimulator;
 use paper::{reproduce, ReproduceOptions};
 use simulator::{SimError, Simulator};
 

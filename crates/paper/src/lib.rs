@@ -1,8 +1,8 @@
 //! `tclrl reproduce`: every experiment of Lukianykhin & Bogodorova (2020) on
 //! one backend, and `report.md` with our numbers beside the paper's.
 //!
-//! The experiments themselves are the `agent` crate's
-//! ([`agent::run_baseline`], [`agent::run_sweep`], [`agent::run_train`]);
+//! The experiments themselves are the `feeder` crate's
+//! ([`feeder::run_baseline`], [`feeder::run_sweep`], [`feeder::run_train`]);
 //! this crate only decides *which* runs make up the paper ([`plan::Plan`]),
 //! runs them into one subdirectory each, draws the cross-experiment figures
 //! (RPL dependence, Table 4, transition, generalisation), computes whether
@@ -69,7 +69,7 @@ pub enum PaperError {
     Experiment {
         experiment: String,
         #[source]
-        source: agent::AgentError,
+        source: feeder::FeederError,
     },
     /// Writing the report or a figure failed.
     #[error(transparent)]

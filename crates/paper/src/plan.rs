@@ -4,9 +4,10 @@
 //! RPL values, windows and binnings; quick mode only has fewer episodes and
 //! repeats (see [`Scale`]).
 
-use agent::{
-    BaselineConfig, Binning, CompetingConfig, EnvConfig, EqualWidthBins, HistorySource, InitMode,
-    QuantileBins, ReferenceEdgeBins, RplProfile, SweepConfig, TrainConfig,
+use agent::{Binning, EqualWidthBins, QuantileBins, ReferenceEdgeBins};
+use feeder::{
+    BaselineConfig, CompetingConfig, EnvConfig, HistorySource, InitMode, RplProfile, SweepConfig,
+    TrainConfig,
 };
 use serde::{Deserialize, Serialize};
 

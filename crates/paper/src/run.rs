@@ -6,9 +6,9 @@ use std::time::Instant;
 
 use agent::output::Outputs;
 use agent::{
-    output, run_baseline, run_sweep, run_train, EpisodeRecord, KStats, Progress, RunContext,
-    SimulatorFactory, Stats, TrainConfig, TrainSummary,
+    output, EpisodeRecord, KStats, Progress, RunContext, SimulatorFactory, Stats, TrainSummary,
 };
+use feeder::{run_baseline, run_sweep, run_train, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::plan::{ConstantCase, Plan, TrainRun};
@@ -105,10 +105,10 @@ pub(crate) struct Runner<'a> {
     done: Vec<(TrainConfig, TrainResult)>,
 }
 
-fn experiment_err(dir: &str) -> impl FnOnce(agent::AgentError) -> PaperError + '_ {
+fn experiment_err<E: Into<feeder::FeederError>>(dir: &str) -> impl FnOnce(E) -> PaperError + '_ {
     move |source| PaperError::Experiment {
         experiment: dir.to_string(),
-        source,
+        source: source.into(),
     }
 }
 

@@ -86,6 +86,15 @@ pub fn agent_error(e: &AgentError) -> PyErr {
     raise(kind_of(e), env_model::error_chain(e))
 }
 
+/// The feeder's settings refused (a [`ConfigError`]), or its environment's
+/// error as [`agent_error`] raises it.
+pub fn feeder_error(e: &feeder::FeederError) -> PyErr {
+    match e {
+        feeder::FeederError::Agent(e) => agent_error(e),
+        other => raise(Kind::Config, env_model::error_chain(other)),
+    }
+}
+
 /// Run `f`, turning a panic into a [`TclrlError`] (a bug in tclrl; the
 /// environment that panicked must be reset before its next step).
 pub fn no_panic<T>(f: impl FnOnce() -> T) -> Result<T, PyErr> {

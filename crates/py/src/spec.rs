@@ -6,12 +6,13 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use agent::{Binning, EnvConfig, EnvSpec};
+use agent::{Binning, EnvSpec};
 use env_model::{Model, ModelError, Resolve};
+use feeder::EnvConfig;
 use pyo3::prelude::*;
 use simulator::Simulator;
 
-use crate::errors::{agent_error, config_error, model_error};
+use crate::errors::{agent_error, config_error, feeder_error, model_error};
 
 /// Size and modification time of this extension module: a rebuilt
 /// exporter exports cached Modelica sources again.
@@ -196,7 +197,7 @@ impl PySpec {
         let label = format!("the feeder (backend \"{backend}\")");
         let model = match (backend, fmu) {
             ("native", None) => Model::Native {
-                tcls: tcls.unwrap_or(agent::PAPER_TCLS),
+                tcls: tcls.unwrap_or(feeder::PAPER_TCLS),
             },
             ("native", Some(_)) => {
                 return Err(config_error(
@@ -223,7 +224,7 @@ impl PySpec {
                 )))
             }
         };
-        // Counted from the variables, as `agent::feeder_size` counts them,
+        // Counted from the variables, as `feeder::feeder_size` counts them,
         // without an instance (a one-instance-per-process FMU may have one).
         let n = model.variables().expand("tcl*.u").len();
         if n == 0 {
@@ -234,7 +235,7 @@ impl PySpec {
         }
         let spec = cfg
             .to_spec_for(0, &Binning::default(), n)
-            .map_err(|e| agent_error(&e))?;
+            .map_err(|e| feeder_error(&e))?;
         PySpec::new(spec, model, label)
     }
 

@@ -1,6 +1,6 @@
 //! One named-variable simulator interface for everything the agent drives.
 //!
-//! An FMU (through `fmi2`, in `fmu-backend`) and the native feeder (in
+//! An FMU (through `fmi2`, in `fmu-simulator`) and the native feeder (in
 //! `tcl-model`) both implement [`Simulator`], so the reinforcement-learning
 //! side (`agent`) knows a model only by its variables' names, causalities
 //! and variabilities, exactly as an FMU's `modelDescription.xml` states them.

@@ -1,5 +1,5 @@
 //! One interface over every simulator of the feeder (the native model in this
-//! crate, the exported FMU in `fmu-backend`), so the agent never knows which
+//! crate, the exported feeder FMU in `feeder`), so the agent never knows which
 //! one it drives.
 
 use rand::{Rng, SeedableRng};

@@ -3,8 +3,6 @@
 //! and tabular Q-learning with repeats, run in parallel with results
 //! independent of the thread count.
 //!
-//! * [`config`]: the feeder-specific configs of `tclrl baseline|sweep|train`
-//!   (unchanged keys) and their exact translation onto an [`crate::spec::EnvSpec`].
 //! * [`runner`]: workers, one simulator and compiled environment each, and
 //!   single episodes.
 //! * [`sweep`]: baseline and sweep. [`train`]: Q-learning.
@@ -13,15 +11,11 @@
 //!   partial results); `size`: refusing runs of absurd size.
 
 pub mod artifacts;
-pub mod config;
 mod run;
 pub mod runner;
 mod size;
 pub mod sweep;
 pub mod train;
-
-#[cfg(test)]
-mod tests;
 
 use std::path::Path;
 
@@ -33,37 +27,15 @@ use crate::error::AgentError;
 use crate::output;
 use crate::stats::Stats;
 
-pub use config::{
-    paper_constant_ks, BaselineConfig, CompetingConfig, HistorySource, SweepConfig, TrainConfig,
-};
 pub use size::{
     ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES, MAX_STEPS_PER_EPISODE, MAX_TOTAL_STEPS,
     MAX_TRAJECTORY_BYTES, QTABLE_ENTRY_BYTES,
 };
-pub use sweep::{run_baseline, run_baseline_env, run_sweep, run_sweep_env};
-pub use train::{run_train, run_train_env};
+pub use sweep::{run_baseline_env, run_constant, run_sweep_env, ConstantRun};
+pub use train::{run_q_learning, run_train_env};
 
 /// Makes one simulator instance; called once per worker.
 pub type SimulatorFactory = dyn Fn() -> Result<Box<dyn Simulator>, SimError> + Sync;
-
-/// The number of TCLs of the feeder `factory` makes (its stochastic
-/// parameters `tcl*.u`, which the feeder settings draw), for the feeder configs of `tclrl baseline|sweep|train`,
-/// whose reference powers and bins are given for the paper's 20 TCLs and
-/// scale with the feeder's size. The probe instance is dropped before the
-/// workers make theirs (models that allow one instance per process).
-pub fn feeder_size(factory: &SimulatorFactory) -> Result<usize, AgentError> {
-    let sim = factory()?;
-    let n = sim.variables().expand("tcl*.u").len();
-    if n == 0 {
-        return Err(AgentError::InvalidConfig(format!(
-            "the model ({}) has no TCL parameters `tcl*.u`, so it is not a feeder; \
-             the feeder settings of baseline/sweep/train do not apply to it: \
-             describe it in an environment file and pass --env (see `tclrl env template`)",
-            sim.model_name()
-        )));
-    }
-    Ok(n)
-}
 
 /// Progress reporting hook (the CLI plugs a progress bar in). Counts episodes.
 pub trait Progress: Sync {

@@ -15,9 +15,7 @@ use super::artifacts;
 use super::run::Run;
 use super::runner::{constant_episode, Episode, Workers};
 use super::size::Tables;
-use super::{
-    feeder_size, BaselineConfig, ConfigFile, KStats, RunContext, SweepConfig, SweepSummary,
-};
+use super::{ConfigFile, KStats, RunContext, SweepSummary};
 
 /// Seed of constant-action episode `e` (shared by baseline, sweep and
 /// selection, so all constant actions are compared on the same realisations).
@@ -161,21 +159,27 @@ fn sweep_actions(spec: &EnvSpec) -> Vec<Vec<f64>> {
     }
 }
 
-struct SweepRun<'a> {
+/// What a constant-action run measures: each of `actions` on `episodes`
+/// episodes, then the best one on `evaluate_episodes` fresh ones.
+pub struct ConstantRun<'a> {
     /// `baseline` or `sweep` (also the fingerprint's experiment).
-    label: &'a str,
-    actions: Vec<Vec<f64>>,
-    episodes: usize,
-    evaluate_episodes: usize,
+    pub label: &'a str,
+    pub actions: Vec<Vec<f64>>,
+    pub episodes: usize,
+    /// 0 = no fresh evaluation of the best action.
+    pub evaluate_episodes: usize,
 }
 
-fn sweep_core(
-    run: SweepRun,
+/// The constant actions of `run` on `spec`'s episodes, with `config_file`
+/// as the run's `config.toml` (the environment file itself, or the settings
+/// a front end translated into it).
+pub fn run_constant(
+    run: ConstantRun,
     spec: &EnvSpec,
     ctx: &RunContext,
     config_file: &dyn ConfigFile,
 ) -> Result<SweepSummary, AgentError> {
-    let SweepRun {
+    let ConstantRun {
         label,
         ref actions,
         episodes,
@@ -275,8 +279,8 @@ fn sweep_core(
 /// The baseline action (the uncontrolled system) on `[baseline] episodes`
 /// episodes of an environment file.
 pub fn run_baseline_env(spec: &EnvSpec, ctx: &RunContext) -> Result<SweepSummary, AgentError> {
-    sweep_core(
-        SweepRun {
+    run_constant(
+        ConstantRun {
             label: "baseline",
             actions: vec![spec.baseline_values()],
             episodes: spec.baseline.episodes,
@@ -290,8 +294,8 @@ pub fn run_baseline_env(spec: &EnvSpec, ctx: &RunContext) -> Result<SweepSummary
 
 /// Constant actions of `[sweep]` and the best one re-measured fresh.
 pub fn run_sweep_env(spec: &EnvSpec, ctx: &RunContext) -> Result<SweepSummary, AgentError> {
-    sweep_core(
-        SweepRun {
+    run_constant(
+        ConstantRun {
             label: "sweep",
             actions: sweep_actions(spec),
             episodes: spec.sweep.episodes,
@@ -300,37 +304,5 @@ pub fn run_sweep_env(spec: &EnvSpec, ctx: &RunContext) -> Result<SweepSummary, A
         spec,
         ctx,
         spec,
-    )
-}
-
-/// The uncontrolled feeder (paper's "baseline"): k = 0 on `episodes` episodes.
-pub fn run_baseline(cfg: &BaselineConfig, ctx: &RunContext) -> Result<SweepSummary, AgentError> {
-    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
-    sweep_core(
-        SweepRun {
-            label: "baseline",
-            actions: vec![vec![0.0]],
-            episodes: cfg.episodes,
-            evaluate_episodes: 0,
-        },
-        &spec,
-        ctx,
-        cfg,
-    )
-}
-
-/// Constant-k sweep of the feeder and the competing approach.
-pub fn run_sweep(cfg: &SweepConfig, ctx: &RunContext) -> Result<SweepSummary, AgentError> {
-    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
-    sweep_core(
-        SweepRun {
-            label: "sweep",
-            actions: cfg.ks.iter().map(|&k| vec![k]).collect(),
-            episodes: cfg.episodes,
-            evaluate_episodes: cfg.evaluate_episodes,
-        },
-        &spec,
-        ctx,
-        cfg,
     )
 }

@@ -25,9 +25,7 @@ use super::size::Tables;
 use super::sweep::{
     constant_grid, k_column, metrics, select_constant, trajectories, ConstantSelection,
 };
-use super::{
-    feeder_size, CompetingSummary, ConfigFile, RepeatSummary, RunContext, TrainConfig, TrainSummary,
-};
+use super::{CompetingSummary, ConfigFile, RepeatSummary, RunContext, TrainSummary};
 
 /// Seed of Q-learning test episode `e`: the same test set for every repeat.
 fn test_seed(master: u64, e: usize) -> u64 {
@@ -581,7 +579,9 @@ pub(crate) fn validate(spec: &EnvSpec) -> Result<(), AgentError> {
     Ok(())
 }
 
-fn train_core(
+/// Q-learning on `spec` with `config_file` as the run's `config.toml` (the
+/// environment file itself, or the settings a front end translated into it).
+pub fn run_q_learning(
     spec: &EnvSpec,
     ctx: &RunContext,
     config_file: &dyn ConfigFile,
@@ -721,14 +721,5 @@ fn train_core(
 
 /// Q-learning on an environment file (`[qlearning]`, `[train]`).
 pub fn run_train_env(spec: &EnvSpec, ctx: &RunContext) -> Result<TrainSummary, AgentError> {
-    train_core(spec, ctx, spec)
-}
-
-/// Q-learning on the paper's feeder: `repeats` agents in parallel, each
-/// `train_episodes` learning episodes then `test_episodes` greedy ones;
-/// plus, when configured, the competing approach and the baseline on the
-/// same test episodes.
-pub fn run_train(cfg: &TrainConfig, ctx: &RunContext) -> Result<TrainSummary, AgentError> {
-    let spec = cfg.to_spec_for(feeder_size(ctx.factory)?)?;
-    train_core(&spec, ctx, cfg)
+    run_q_learning(spec, ctx, spec)
 }

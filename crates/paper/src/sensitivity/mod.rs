@@ -21,9 +21,8 @@ mod report;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use agent::{
-    output, EnvConfig, InitMode, InitialSwitches, InitialTemperatures, Progress, SimulatorFactory,
-};
+use agent::{output, Progress, SimulatorFactory};
+use feeder::{EnvConfig, InitMode, InitialSwitches, InitialTemperatures};
 use serde::{Deserialize, Serialize};
 
 use crate::paper_reference as paper;

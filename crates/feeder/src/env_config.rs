@@ -1,26 +1,29 @@
 //! The paper's feeder settings (the `[env]` table of `tclrl baseline|sweep|
 //! train` configs, unchanged since before environment files) and their
-//! translation onto the general environment file, starting from
-//! `examples/feeder/env.toml`. The translation is exact: the same seed gives
+//! translation onto the general environment file, starting from this
+//! crate's `env.toml`. The translation is exact: the same seed gives
 //! bit-identical `episodes.csv` as the feeder-specific code it replaced.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::discretize::{Binning, EqualWidthBins};
-use crate::error::AgentError;
-use crate::spec::{BinSpec, Distribution, DoneEnds, EnvSpec, ParamValue, ResetChoice};
+use agent::spec::{BinSpec, Distribution, DoneEnds, EnvSpec, ParamValue, ResetChoice};
+use agent::{Binning, EqualWidthBins};
 
-/// `examples/feeder/env.toml`, the base of every translation.
-pub const FEEDER_ENV_TOML: &str = include_str!("../../../examples/feeder/env.toml");
+use crate::error::FeederError;
+
+/// The feeder's environment file, the base of every translation. It lives
+/// with this crate; `examples/feeder/env.toml` is its copy for readers (a
+/// test keeps the two equal), so editing the example changes no result.
+pub const FEEDER_ENV_TOML: &str = include_str!("../env.toml");
 
 /// The number of TCLs the feeder settings are given for (the paper's).
 pub const PAPER_TCLS: usize = 20;
 
 /// The feeder's environment file as shipped.
 pub fn feeder_env() -> EnvSpec {
-    EnvSpec::from_toml(FEEDER_ENV_TOML).expect("examples/feeder/env.toml parses")
+    EnvSpec::from_toml(FEEDER_ENV_TOML).expect("the feeder's env.toml parses")
 }
 
 /// Reference power profile over the episode window.
@@ -182,8 +185,8 @@ impl EnvConfig {
         (self.length / self.dt).round() as usize
     }
 
-    pub fn validate(&self) -> Result<(), AgentError> {
-        let bad = |m: String| Err(AgentError::InvalidConfig(m));
+    pub fn validate(&self) -> Result<(), FeederError> {
+        let bad = |m: String| Err(FeederError::InvalidSettings(m));
         if !(self.dt > 0.0 && self.dt.is_finite()) {
             return bad(format!("env.dt must be > 0, got {}", self.dt));
         }
@@ -254,7 +257,7 @@ impl EnvConfig {
     /// `T_v > 0`, `0 < v_min <= v_max`), checked on the paper's 20 TCLs
     /// before anything runs; the model checks them again for its own size
     /// when the environment is compiled ([`simulator::Simulator::check_parameters`]).
-    fn validate_physics(&self) -> Result<(), AgentError> {
+    fn validate_physics(&self) -> Result<(), FeederError> {
         let mut p = tcl_model::FeederParams::default();
         let rpl = self.rpl_parameters();
         let user = self.parameters.iter().map(|(k, v)| (k.as_str(), *v));
@@ -263,14 +266,14 @@ impl EnvConfig {
                 // Names the feeder does not know are the simulator's to
                 // report (with suggestions); only values matter here.
                 if !matches!(e, tcl_model::BackendError::UnknownParameter { .. }) {
-                    return Err(AgentError::InvalidConfig(format!(
+                    return Err(FeederError::InvalidSettings(format!(
                         "env.parameters.{name}: {e}"
                     )));
                 }
             }
         }
         p.validate().map_err(|e| {
-            AgentError::InvalidConfig(format!(
+            FeederError::InvalidSettings(format!(
                 "env: the feeder's parameters make no physical sense: {e}"
             ))
         })
@@ -293,7 +296,7 @@ impl EnvConfig {
     }
 }
 
-/// The `[randomize]` key of the stochastic `u` in `examples/feeder/env.toml`.
+/// The `[randomize]` key of the stochastic `u` in the feeder's `env.toml`.
 pub const U_KEY: &str = "tcl*.u";
 
 /// `[randomize]` keys of the random initial states. Written `tcl[*]` so that
@@ -380,12 +383,12 @@ impl EnvConfig {
 
     /// The same episodes as an environment file for the paper's 20 TCLs
     /// (see [`EnvConfig::to_spec_for`]).
-    pub fn to_spec(&self, seed: u64, binning: &Binning) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec(&self, seed: u64, binning: &Binning) -> Result<EnvSpec, FeederError> {
         self.to_spec_for(seed, binning, PAPER_TCLS)
     }
 
     /// The same episodes as an environment file (the base is
-    /// `examples/feeder/env.toml`), observing `P_ref` (levels of the RPL
+    /// [`feeder_env`]), observing `P_ref` (levels of the RPL
     /// profile) and `P_total` binned by `binning`, on a feeder of `n_tcl`
     /// TCLs.
     ///
@@ -400,10 +403,10 @@ impl EnvConfig {
         seed: u64,
         binning: &Binning,
         n_tcl: usize,
-    ) -> Result<EnvSpec, AgentError> {
+    ) -> Result<EnvSpec, FeederError> {
         self.validate()?;
         if n_tcl == 0 {
-            return Err(AgentError::InvalidConfig(
+            return Err(FeederError::InvalidSettings(
                 "the feeder settings need a feeder with at least one TCL".into(),
             ));
         }
@@ -481,6 +484,18 @@ impl EnvConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_example_env_file_is_a_byte_equal_copy_of_the_library_s() {
+        let example =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/feeder/env.toml");
+        let text = std::fs::read_to_string(&example).unwrap();
+        assert!(
+            text == FEEDER_ENV_TOML,
+            "{} differs from crates/feeder/env.toml: copy the library's file there",
+            example.display()
+        );
+    }
 
     #[test]
     fn shipped_feeder_env_is_the_default_translation() {
@@ -630,12 +645,12 @@ mod tests {
         assert!(cfg.to_spec_for(0, &Binning::default(), 0).is_err());
     }
 
-    fn native_env(cfg: &EnvConfig) -> crate::Env<tcl_model::NativeFeeder> {
+    fn native_env(cfg: &EnvConfig) -> agent::Env<tcl_model::NativeFeeder> {
         let spec = cfg.to_spec(0, &Binning::default()).unwrap();
-        crate::Env::from_spec(tcl_model::NativeFeeder::new(20), &spec).unwrap()
+        agent::Env::from_spec(tcl_model::NativeFeeder::new(20), &spec).unwrap()
     }
 
-    fn read(env: &crate::Env<tcl_model::NativeFeeder>, pattern: &str) -> Vec<f64> {
+    fn read(env: &agent::Env<tcl_model::NativeFeeder>, pattern: &str) -> Vec<f64> {
         let mut sim = env.simulator().clone();
         let ids = simulator::Simulator::variables(&sim).expand(pattern);
         let mut out = vec![0.0; ids.len()];
@@ -750,7 +765,7 @@ mod tests {
     #[test]
     fn redrawing_a_fixed_parameter_is_rejected_with_the_reason() {
         // The toy model's u is a fixed parameter (the exported FMU's and the
-        // native feeder's are tunable: crates/fmu-backend/tests/parity.rs).
+        // native feeder's are tunable: crates/feeder/tests/parity.rs).
         let mut s = EnvConfig {
             u_redraw_every: Some(10.0),
             ..EnvConfig::default()
@@ -758,7 +773,7 @@ mod tests {
         .to_spec(0, &Binning::default())
         .unwrap();
         s.simulator = None;
-        let e = crate::Env::from_spec(crate::mock::ToySim::default(), &s)
+        let e = agent::Env::from_spec(agent::mock::ToySim::default(), &s)
             .err()
             .unwrap()
             .to_string();
@@ -767,7 +782,7 @@ mod tests {
             "{e}"
         );
         s.resample.insert("nothing*".into(), 1.0);
-        let e = crate::Env::from_spec(tcl_model::NativeFeeder::new(20), &s)
+        let e = agent::Env::from_spec(tcl_model::NativeFeeder::new(20), &s)
             .err()
             .unwrap()
             .to_string();

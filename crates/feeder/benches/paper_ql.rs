@@ -2,8 +2,9 @@
 //! 200 steps, stochastic, native feeder) on 2 worker threads, without and
 //! with the competing approach and baseline.
 
-use agent::{run_train, NoProgress, RunContext, TrainConfig};
+use agent::{NoProgress, RunContext};
 use criterion::{criterion_group, criterion_main, Criterion};
+use feeder::{run_train, TrainConfig};
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
 

@@ -1,17 +1,19 @@
-//! Experiments on the toy simulator: thread-count independence, resume,
-//! sweeps, test windows, data-driven bins, configs, progress, failures.
+//! The feeder's runs on agent's toy simulator: thread-count independence,
+//! resume, sweeps, test windows, data-driven bins, configs, progress,
+//! failures.
 
 use std::path::Path;
 
 use simulator::{SimError, Simulator};
 
+use agent::mock::ToySim;
+use agent::output::{self, EpisodeRecord};
+use agent::{AgentError, Binning, ConfigFile, NoProgress, Progress, RunContext};
+use feeder::{
+    run_baseline, run_sweep, run_train, BaselineConfig, CompetingConfig, EnvConfig, FeederError,
+    HistorySource, SweepConfig, TrainConfig,
+};
 use run_dir::{Mode, SimulatorIdentity};
-
-use super::*;
-use crate::discretize::Binning;
-use crate::feeder::EnvConfig;
-use crate::mock::ToySim;
-use crate::output::{self, EpisodeRecord};
 
 fn toy_factory() -> Result<Box<dyn Simulator>, SimError> {
     Ok(Box::new(ToySim::default()))
@@ -165,7 +167,9 @@ fn resume_skips_finished_repeats_and_gives_the_same_result() {
     assert!(
         matches!(
             e,
-            AgentError::RunDir(run_dir::RunDirError::ResumeMismatch { .. })
+            FeederError::Agent(AgentError::RunDir(
+                run_dir::RunDirError::ResumeMismatch { .. }
+            ))
         ),
         "{e}"
     );
@@ -173,7 +177,10 @@ fn resume_skips_finished_repeats_and_gives_the_same_result() {
     // So is a fresh run of another configuration, unless overwriting.
     let e = run_train(&other, &ctx(Some(dir.path()), 1, false)).unwrap_err();
     assert!(
-        matches!(e, AgentError::RunDir(run_dir::RunDirError::OtherRun { .. })),
+        matches!(
+            e,
+            FeederError::Agent(AgentError::RunDir(run_dir::RunDirError::OtherRun { .. }))
+        ),
         "{e}"
     );
     assert_eq!(std::fs::read(dir.path().join("episodes.csv")).unwrap(), csv);
@@ -197,10 +204,9 @@ fn resume_skips_finished_repeats_and_gives_the_same_result() {
 fn failing_factory(n: usize) -> impl Fn() -> Result<Box<dyn Simulator>, SimError> + Sync {
     let countdown = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(n));
     move || -> Result<Box<dyn Simulator>, SimError> {
-        Ok(Box::new(ToySim {
-            fail_countdown: Some(countdown.clone()),
-            ..ToySim::default()
-        }))
+        let mut sim = ToySim::default();
+        sim.fail_countdown = Some(countdown.clone());
+        Ok(Box::new(sim))
     }
 }
 
@@ -309,7 +315,10 @@ fn a_second_run_into_a_busy_directory_fails_at_once() {
     let held = run_dir::RunDir::open(dir.path(), &fp, Mode::Fresh).unwrap();
     let e = run_train(&cfg, &ctx(Some(dir.path()), 1, false)).unwrap_err();
     assert!(
-        matches!(e, AgentError::RunDir(run_dir::RunDirError::Busy { .. })),
+        matches!(
+            e,
+            FeederError::Agent(AgentError::RunDir(run_dir::RunDirError::Busy { .. }))
+        ),
         "{e}"
     );
     drop(held);
@@ -328,7 +337,10 @@ fn an_absurd_run_is_refused_before_anything_is_written() {
         ..BaselineConfig::default()
     };
     let e = run_baseline(&cfg, &ctx(Some(&out), 1, false)).unwrap_err();
-    assert!(matches!(e, AgentError::TooLarge(_)), "{e}");
+    assert!(
+        matches!(e, FeederError::Agent(AgentError::TooLarge(_))),
+        "{e}"
+    );
     assert!(e.to_string().contains("steps in all"), "{e}");
     assert!(!out.exists(), "nothing written for a refused run");
 }

@@ -1,5 +1,5 @@
 //! [`tcl_model::Backend`] over an exported feeder FMU, stepped through the
-//! `fmi2` importer.
+//! `fmi2` importer (`tclrl simulate`).
 //!
 //! The adapter knows the feeder's FMU interface by name only (input `k_in`,
 //! outputs `P_total`, `P_ref`, `v`, per-TCL variables `tcl[N].<name>`, or
@@ -10,16 +10,11 @@
 //! A reset is `fmi2Reset` followed by re-applying every parameter set so far
 //! (the FMU forgets them on reset) and a fresh initialisation at t = 0.
 
-mod fmu_simulator;
-
 use std::collections::BTreeMap;
 
 use fmi2::{CoSimulationInstance, Fmi2Error, Fmu};
+use fmu_simulator::variable_table;
 use tcl_model::{stochastic_u, Backend, BackendError, Outputs, SwitchEvent};
-
-pub use crate::fmu_simulator::{
-    capabilities, capabilities_of, variable_table, CallHook, FmuSimulator, SimulatorHooks,
-};
 
 /// Log category under which the exporter's FMUs report discrete changes, in
 /// the form `event at t=<time>: <name> = <value>`.

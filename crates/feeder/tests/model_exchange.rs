@@ -8,7 +8,7 @@ mod common;
 
 use std::sync::Arc;
 
-use fmu_backend::FmuSimulator;
+use fmu_simulator::FmuSimulator;
 use me_driver::{DriverOptions, Method};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -6,7 +6,7 @@
 
 mod common;
 
-use fmu_backend::FmuBackend;
+use feeder::FmuBackend;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tcl_model::{Backend, Feeder, FeederParams, SwitchEvent};
@@ -374,7 +374,8 @@ fn fmu_and_native_agree_for_the_tap_changer() {
 /// same observations within the parity tolerances.
 #[test]
 fn resampling_u_through_the_environment_matches_the_native_feeder() {
-    use agent::{Binning, EnvConfig};
+    use agent::Binning;
+    use feeder::EnvConfig;
     let cfg = EnvConfig {
         u_redraw_every: Some(10.0),
         ..EnvConfig::default()
@@ -382,7 +383,7 @@ fn resampling_u_through_the_environment_matches_the_native_feeder() {
     let mut spec = cfg.to_spec(0, &Binning::default()).unwrap();
     spec.episode.record = (1..=20).map(|i| format!("tcl[{i}].u")).collect();
     let fmu = std::sync::Arc::new(fmi2::Fmu::open(common::feeder_fmu()).unwrap());
-    let mut a = agent::Env::from_spec(fmu_backend::FmuSimulator::new(fmu).unwrap(), &spec)
+    let mut a = agent::Env::from_spec(fmu_simulator::FmuSimulator::new(fmu).unwrap(), &spec)
         .expect("[resample] on the FMU's tunable u");
     let mut b = agent::Env::from_spec(tcl_model::NativeFeeder::new(20), &spec).unwrap();
     // values(): time, then the reads (observations, ..., the recorded u)
@@ -444,7 +445,8 @@ fn resampling_u_through_the_environment_matches_the_native_feeder() {
 #[test]
 fn snapshot_resets_with_tunable_u_give_the_episodes_of_fmi2_reset() {
     use agent::spec::ResetChoice;
-    use agent::{Binning, EnvConfig};
+    use agent::Binning;
+    use feeder::EnvConfig;
     use simulator::ResetStrategy;
     let fmu = std::sync::Arc::new(fmi2::Fmu::open(common::feeder_fmu()).unwrap());
     for redraw in [None, Some(10.0)] {
@@ -455,7 +457,7 @@ fn snapshot_resets_with_tunable_u_give_the_episodes_of_fmi2_reset() {
         let mut spec = cfg.to_spec(0, &Binning::default()).unwrap();
         let mut episodes = |reset: ResetChoice, want: ResetStrategy| {
             spec.reset = reset;
-            let sim = fmu_backend::FmuSimulator::new(fmu.clone()).unwrap();
+            let sim = fmu_simulator::FmuSimulator::new(fmu.clone()).unwrap();
             let mut env = agent::Env::from_spec(sim, &spec).unwrap();
             assert_eq!(env.reset_strategy(), want);
             let mut out = Vec::new();

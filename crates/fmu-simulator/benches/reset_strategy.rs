@@ -9,7 +9,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use fmu_backend::FmuSimulator;
+use fmu_simulator::FmuSimulator;
 use simulator::{Simulator, VarId};
 
 fn export(file: &str, class: &str, dir: &Path) -> Arc<fmi2::Fmu> {

@@ -7,7 +7,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use agent::{run_train, InitMode, NoProgress, RunContext, TrainConfig};
+use agent::{NoProgress, RunContext};
+use feeder::{run_train, InitMode, TrainConfig};
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
 

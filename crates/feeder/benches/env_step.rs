@@ -4,9 +4,9 @@
 //! native feeder against the bare model step it wraps.
 
 use agent::expr::Parsed;
-use agent::feeder::feeder_env;
 use agent::Env;
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use feeder::feeder_env;
 use simulator::Simulator;
 use tcl_model::{Feeder, FeederParams, NativeFeeder};
 

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use fmu_backend::FmuBackend;
+use feeder::FmuBackend;
 use tcl_model::{Backend, Feeder, FeederParams};
 
 fn step_forever(backend: &mut dyn Backend, seed: &mut u64) {

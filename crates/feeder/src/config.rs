@@ -1,15 +1,14 @@
 //! The configs of `tclrl baseline|sweep|train` without an environment file:
 //! the paper's feeder, with the keys they always had (`env.dt`,
 //! `binning.strategy`, `competing.ks`, ...). Each translates exactly onto an
-//! [`EnvSpec`] (see [`crate::feeder`]) that the general runners execute.
+//! [`EnvSpec`] (see [`crate::env_config`]) that the general runners execute.
 
+use agent::spec::{ActionValue, CompetingSpec, EnvSpec, HistorySpec, TrainSpec};
+use agent::{Binning, QLearnerConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::discretize::Binning;
-use crate::error::AgentError;
-use crate::feeder::{bin_spec, history_binning, EnvConfig, PAPER_TCLS};
-use crate::qlearn::QLearnerConfig;
-use crate::spec::{ActionValue, CompetingSpec, EnvSpec, HistorySpec, TrainSpec};
+use crate::env_config::{bin_spec, history_binning, EnvConfig, PAPER_TCLS};
+use crate::error::FeederError;
 
 /// The 8 gains of the paper's constant-control tables (Tables 1 and 2).
 pub fn paper_constant_ks() -> Vec<f64> {
@@ -155,12 +154,12 @@ impl TrainConfig {
         }
     }
 
-    pub fn validate(&self) -> Result<(), AgentError> {
+    pub fn validate(&self) -> Result<(), FeederError> {
         self.env.validate()?;
         self.test_env().validate()?;
         self.qlearning.validate()?;
         if self.repeats == 0 || self.train_episodes == 0 || self.test_episodes == 0 {
-            return Err(AgentError::InvalidConfig(
+            return Err(FeederError::InvalidSettings(
                 "repeats, train_episodes and test_episodes must be >= 1".into(),
             ));
         }
@@ -169,13 +168,13 @@ impl TrainConfig {
         if (self.competing.enabled || needs_ca)
             && (self.competing.ks.is_empty() || self.competing.select_episodes == 0)
         {
-            return Err(AgentError::InvalidConfig(
+            return Err(FeederError::InvalidSettings(
                 "competing approach needs non-empty ks and select_episodes >= 1".into(),
             ));
         }
         if let HistorySource::QLearning { episodes: 0 } = self.history {
             if self.binning.needs_history() {
-                return Err(AgentError::InvalidConfig(
+                return Err(FeederError::InvalidSettings(
                     "history.episodes must be >= 1".into(),
                 ));
             }
@@ -190,13 +189,13 @@ fn scalars(ks: &[f64]) -> Vec<ActionValue> {
 
 impl BaselineConfig {
     /// The same run as an environment file (for the paper's 20 TCLs).
-    pub fn to_spec(&self) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec(&self) -> Result<EnvSpec, FeederError> {
         self.to_spec_for(PAPER_TCLS)
     }
 
     /// The same run as an environment file for a feeder of `n_tcl` TCLs
     /// (see [`EnvConfig::to_spec_for`]).
-    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, FeederError> {
         let mut s = self
             .env
             .to_spec_for(self.seed, &Binning::default(), n_tcl)?;
@@ -208,13 +207,13 @@ impl BaselineConfig {
 
 impl SweepConfig {
     /// The same run as an environment file (for the paper's 20 TCLs).
-    pub fn to_spec(&self) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec(&self) -> Result<EnvSpec, FeederError> {
         self.to_spec_for(PAPER_TCLS)
     }
 
     /// The same run as an environment file for a feeder of `n_tcl` TCLs
     /// (see [`EnvConfig::to_spec_for`]).
-    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, FeederError> {
         let mut s = self
             .env
             .to_spec_for(self.seed, &Binning::default(), n_tcl)?;
@@ -227,13 +226,13 @@ impl SweepConfig {
 
 impl TrainConfig {
     /// The same run as an environment file (for the paper's 20 TCLs).
-    pub fn to_spec(&self) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec(&self) -> Result<EnvSpec, FeederError> {
         self.to_spec_for(PAPER_TCLS)
     }
 
     /// The same run as an environment file for a feeder of `n_tcl` TCLs
     /// (see [`EnvConfig::to_spec_for`]).
-    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, AgentError> {
+    pub fn to_spec_for(&self, n_tcl: usize) -> Result<EnvSpec, FeederError> {
         self.validate()?;
         let mut s = self.env.to_spec_for(self.seed, &self.binning, n_tcl)?;
         s.qlearning = self.qlearning.clone();

@@ -2,9 +2,10 @@
 
 use std::path::Path;
 
-use agent::{
-    run_baseline, run_sweep, run_train, BaselineConfig, Binning, EnvConfig, EpisodeRecord,
-    HistorySource, InitMode, NoProgress, QuantileBins, RunContext, SweepConfig, TrainConfig,
+use agent::{Binning, EpisodeRecord, NoProgress, QuantileBins, RunContext};
+use feeder::{
+    run_baseline, run_sweep, run_train, BaselineConfig, EnvConfig, HistorySource, InitMode,
+    SweepConfig, TrainConfig,
 };
 use simulator::{SimError, Simulator};
 use tcl_model::NativeFeeder;
@@ -173,7 +174,7 @@ fn native_outputs_are_bit_identical_for_one_and_two_threads() {
         repeats: 3,
         train_episodes: 5,
         test_episodes: 3,
-        competing: agent::CompetingConfig {
+        competing: feeder::CompetingConfig {
             ks: vec![1.0, 7.0],
             select_episodes: 2,
             ..Default::default()
@@ -203,14 +204,14 @@ fn step_down_rpl_uses_joint_state_with_reference_edges() {
         train_episodes: 5,
         test_episodes: 2,
         env: EnvConfig {
-            rpl: agent::RplProfile::StepDown {
+            rpl: feeder::RplProfile::StepDown {
                 high: 1.4,
                 low: 1.1,
             },
             ..EnvConfig::default()
         },
         binning: Binning::ReferenceEdge(agent::ReferenceEdgeBins { n: 10 }),
-        competing: agent::CompetingConfig {
+        competing: feeder::CompetingConfig {
             ks: vec![0.5, 7.0],
             select_episodes: 2,
             ..Default::default()

@@ -8,8 +8,8 @@
 //! wall time, switching events, cost per TCL-step and per event.
 //!
 //! ```text
-//! cargo bench -p fmu-backend --bench scaling            # n = 20, 200, 2000, 10000
-//! TCLRL_SCALING_N=20,200 TCLRL_SCALING_ROUNDS=5 cargo bench -p fmu-backend --bench scaling
+//! cargo bench -p feeder --bench scaling            # n = 20, 200, 2000, 10000
+//! TCLRL_SCALING_N=20,200 TCLRL_SCALING_ROUNDS=5 cargo bench -p feeder --bench scaling
 //! ```
 //!
 //! `TCLRL_SCALING_FMU_MAX` (default 10000) skips the FMU backend above that
@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-use fmu_backend::FmuBackend;
+use feeder::FmuBackend;
 use tcl_model::{Backend, Feeder, FeederParams};
 
 const SEED: u64 = 7;
