@@ -589,6 +589,8 @@ mod tests {
             ..EnvConfig::default()
         });
         assert!(e.contains("env.dt"), "{e}");
+        // worded as every refused configuration is, by the CLI and Python
+        assert!(e.starts_with("invalid configuration: env.dt"), "{e}");
         // Sensible changes still pass, names the feeder does not know are
         // left to the simulator.
         with("theta_a", 30.0).validate().unwrap();

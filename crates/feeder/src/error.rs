@@ -7,11 +7,11 @@ use agent::AgentError;
 pub enum FeederError {
     /// A setting of `[env]` or of an experiment is out of its range or
     /// makes no physical sense (the message names the key and the value).
-    #[error("{0}")]
+    #[error("invalid configuration: {0}")]
     InvalidSettings(String),
     /// The model has no `tcl*.u`: the feeder settings do not apply to it.
     #[error(
-        "the model ({model}) has no TCL parameters `tcl*.u`, so it is not a feeder; \
+        "invalid configuration: the model ({model}) has no TCL parameters `tcl*.u`, so it is not a feeder; \
          the feeder settings of baseline/sweep/train do not apply to it: \
          describe it in an environment file and pass --env (see `tclrl env template`)"
     )]
