@@ -1,7 +1,8 @@
-//! A toy simulator for unit tests only, with the feeder's interface names
-//! (`k_in`, `P_total`, `P_ref`, `v`, `P_ref_height`, `P_ref_step`,
-//! `t_ref_step`, `tclN.u`): first-order APL dynamics pulled toward the
-//! reference by `k_in`, so tests do not depend on the real feeder.
+//! A toy simulator for tests only (agent's own, and other crates' through
+//! the feature `mock`), with the feeder's interface names (`k_in`,
+//! `P_total`, `P_ref`, `v`, `P_ref_height`, `P_ref_step`, `t_ref_step`,
+//! `tclN.u`): first-order APL dynamics pulled toward the reference by
+//! `k_in`, so tests do not depend on the real feeder.
 
 use simulator::{
     Capabilities, Causality, SimError, Simulator, StepOutcome, VarId, VarType, Variability,
