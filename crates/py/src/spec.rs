@@ -4,13 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
-use agent::{Binning, EnvConfig, EnvSpec};
+use agent::{Binning, EnvSpec};
 use env_model::{EnvRequest, InstanceGuard, IsolationPolicy, Model, ModelError, ModelResolver};
+use feeder::EnvConfig;
 use fmu_worker::WorkerCommand;
 use pyo3::prelude::*;
 use simulator::Simulator;
 
-use crate::errors::{agent_error, config_error, model_error};
+use crate::errors::{agent_error, config_error, feeder_error, model_error};
 
 /// The module's model resolver: the user cache, this build's exporter,
 /// no project (the feeder comes from the source built into the module).
@@ -157,7 +158,7 @@ impl PySpec {
         let label = format!("the feeder (backend \"{backend}\")");
         let model = match (backend, fmu) {
             ("native", None) => Model::Native {
-                tcls: tcls.unwrap_or(agent::PAPER_TCLS),
+                tcls: tcls.unwrap_or(feeder::PAPER_TCLS),
             },
             ("native", Some(_)) => {
                 return Err(config_error(
@@ -187,7 +188,7 @@ impl PySpec {
                 )))
             }
         };
-        // Counted from the variables, as `agent::feeder_size` counts them,
+        // Counted from the variables, as `feeder::feeder_size` counts them,
         // without an instance (a one-instance-per-process FMU may have one).
         let n = model.variables().expand("tcl*.u").len();
         if n == 0 {
@@ -198,7 +199,7 @@ impl PySpec {
         }
         let spec = cfg
             .to_spec_for(0, &Binning::default(), n)
-            .map_err(|e| agent_error(&e))?;
+            .map_err(|e| feeder_error(&e))?;
         PySpec::new(spec, model, label)
     }
 
