@@ -41,7 +41,7 @@ fn unsafe_code_is_allowed_only_on_the_ffi_module() {
                 assert_eq!(allows, 1, "src/lib.rs allows unsafe code once, on mod ffi");
                 assert!(text.contains("#[allow(unsafe_code)]\nmod ffi;"));
             }
-            "src/ffi.rs" => assert_eq!(allows, 0),
+            ffi if ffi.starts_with("src/ffi/") => assert_eq!(allows, 0),
             other => {
                 assert_eq!(allows, 0, "{other} lifts the unsafe_code lint");
                 let code_lines = text
