@@ -21,7 +21,7 @@ use std::io::Read;
 use std::path::Path;
 
 /// How table values apply between rows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Interpolation {
     /// Zero-order hold: the last row at or before `t` (the default).
     #[default]

@@ -1,9 +1,11 @@
 //! Load and drive any FMI 2.0 FMU on Linux x86-64, through either
 //! interface.
 //!
-//! Two levels, as in fmpy: one call that runs a whole simulation
-//! ([`simulate`], [`simulate_streaming`]: options in, rows out, see
-//! [`simulation`]), over a faithful, phase-checked FMI layer ([`Fmu`],
+//! Two levels, as in fmpy: a whole simulation planned from data and run
+//! over any [`Stepper`] ([`SimulationSpec`], [`SimulationPlan`],
+//! [`simulation::run`]: spec in, rows out; opening the FMU and choosing
+//! the interface and isolation is the `fmu-worker` crate's
+//! `simulate_fmu`), over a faithful, phase-checked FMI layer ([`Fmu`],
 //! [`CoSimulationInstance`], [`ModelExchangeInstance`]). [`FmuArchive`] and
 //! [`validate_fmu`] read and check an FMU without loading its code.
 //! [`Stepper`] is the communication-step surface every loop drives: a
@@ -13,16 +15,18 @@
 //!
 //! ```no_run
 //! # fn main() -> Result<(), fmi2::SimulationError> {
-//! let result = fmi2::simulate_fmu(
-//!     "feeder.fmu",
-//!     fmi2::SimulationOptions {
-//!         stop_time: Some(200.0),
-//!         step_size: Some(1.0),
-//!         start_values: vec![("k_in".into(), "2".into())],
-//!         ..Default::default()
-//!     },
-//! )?;
-//! let p_total = result.column("P_total");
+//! let fmu = fmi2::Fmu::open("feeder.fmu")?;
+//! let spec = fmi2::SimulationSpec {
+//!     stop_time: Some(200.0),
+//!     step_size: Some(1.0),
+//!     start_values: vec![("k_in".into(), "2".into())],
+//!     ..Default::default()
+//! };
+//! let plan = fmi2::SimulationPlan::new(fmu.model_description(), &spec)?;
+//! let mut inst = fmu.instantiate_with(plan.instance_name(), plan.instance_options(None, None))?;
+//! let mut rows = fmi2::simulation::Collect::default();
+//! let summary = fmi2::simulation::run(&mut inst, &plan, &mut rows)?;
+//! let p_total = rows.into_result(summary).column("P_total");
 //! # Ok(()) }
 //! ```
 //!
@@ -138,8 +142,8 @@ pub use model_description::{
 };
 pub use simulation::{declared_interfaces, default_interface};
 pub use simulation::{
-    simulate, simulate_fmu, simulate_streaming, CsvRecorder, Recorder, SimulationEnd,
-    SimulationError, SimulationOptions, SimulationPlan, SimulationResult, SimulationSummary,
+    CsvRecorder, Recorder, SimulationEnd, SimulationError, SimulationPlan, SimulationResult,
+    SimulationSpec, SimulationSummary,
 };
 pub use stepper::Stepper;
 pub use validate::{smoke_test, smoke_test_fmu, validate_fmu, SmokeCall, SmokeTest};

@@ -13,7 +13,7 @@ use crate::fmu::{Fmu, InstanceOptions};
 use crate::fmu_archive::{duplicate_problems, read_listing};
 use crate::instance::{CoSimulationInstance, ModelExchangeInstance, StepOutcome};
 use crate::model_description::{ModelDescription, Problem};
-use crate::simulation::{SimulationOptions, SimulationPlan};
+use crate::simulation::{SimulationPlan, SimulationSpec};
 
 /// Every problem of the FMU at `path` found without loading its code: the
 /// archive's entry names (backslashes, identical duplicates; hostile
@@ -129,7 +129,7 @@ pub fn smoke_test_fmu(fmu: &Fmu, steps: u64, options: InstanceOptions) -> SmokeT
 }
 
 fn life_cycle(fmu: &Fmu, inst: &mut CoSimulationInstance, steps: u64) -> Result<(), String> {
-    let plan = SimulationPlan::new(fmu.model_description(), &SimulationOptions::default())
+    let plan = SimulationPlan::new(fmu.model_description(), &SimulationSpec::default())
         .map_err(|e| e.to_string())?;
     cycle(inst, &plan, steps).map_err(|e| e.to_string())
 }
@@ -141,9 +141,9 @@ fn life_cycle(fmu: &Fmu, inst: &mut CoSimulationInstance, steps: u64) -> Result<
 fn life_cycle_me(fmu: &Fmu, inst: &mut ModelExchangeInstance) -> Result<(), String> {
     let plan = SimulationPlan::new(
         fmu.model_description(),
-        &SimulationOptions {
+        &SimulationSpec {
             interface: Some(Interface::ModelExchange),
-            ..SimulationOptions::default()
+            ..SimulationSpec::default()
         },
     )
     .map_err(|e| e.to_string())?;

@@ -1,6 +1,6 @@
-//! The high-level run (`fmi2::simulate`, `simulate_streaming`) on the C
-//! fixtures: time grid, values and phases, inputs, recording, the FMU
-//! ending the run itself, failures.
+//! The simulation loop (`fmi2::simulation::run` on a Co-Simulation
+//! instance) on the C fixtures: time grid, values and phases, inputs,
+//! recording, the FMU ending the run itself, failures.
 
 mod common;
 
@@ -8,11 +8,58 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use common::{fixture_fmu, Md, TestFmu, Variant};
-use fmi2::simulation::OutputColumn;
+use fmi2::simulation::{check_log_categories, run, Collect, OutputColumn};
 use fmi2::{
-    simulate, simulate_streaming, Fmi2Error, Fmu, InputTable, Interpolation, Recorder,
-    SimulationEnd, SimulationError, SimulationOptions, Value,
+    CallLogger, Fmi2Error, Fmu, InputTable, Interpolation, MessageHandler, Recorder, SimulationEnd,
+    SimulationError, SimulationPlan, SimulationResult, SimulationSpec, SimulationSummary, Value,
 };
+
+/// What a run gets besides its spec.
+#[derive(Default)]
+struct Extras {
+    inputs: Option<InputTable>,
+    call_logger: Option<CallLogger>,
+    message_handler: Option<MessageHandler>,
+}
+
+/// Plans `spec` and runs it on a Co-Simulation instance, rows to `recorder`.
+fn simulate_streaming_with(
+    fmu: &Fmu,
+    spec: SimulationSpec,
+    extras: Extras,
+    recorder: &mut dyn Recorder,
+) -> Result<SimulationSummary, SimulationError> {
+    let md = fmu.model_description();
+    let plan = SimulationPlan::with_inputs(md, &spec, extras.inputs)?;
+    check_log_categories(md, &plan)?;
+    let mut inst = fmu.instantiate_with(
+        plan.instance_name(),
+        plan.instance_options(extras.call_logger, extras.message_handler),
+    )?;
+    run(&mut inst, &plan, recorder)
+}
+
+fn simulate_streaming(
+    fmu: &Fmu,
+    spec: SimulationSpec,
+    recorder: &mut dyn Recorder,
+) -> Result<SimulationSummary, SimulationError> {
+    simulate_streaming_with(fmu, spec, Extras::default(), recorder)
+}
+
+fn simulate_with(
+    fmu: &Fmu,
+    spec: SimulationSpec,
+    extras: Extras,
+) -> Result<SimulationResult, SimulationError> {
+    let mut rows = Collect::default();
+    let summary = simulate_streaming_with(fmu, spec, extras, &mut rows)?;
+    Ok(rows.into_result(summary))
+}
+
+fn simulate(fmu: &Fmu, spec: SimulationSpec) -> Result<SimulationResult, SimulationError> {
+    simulate_with(fmu, spec, Extras::default())
+}
 
 fn open(variant: Variant, md: &Md) -> (TestFmu, Fmu) {
     let file = fixture_fmu(variant, md);
@@ -20,8 +67,8 @@ fn open(variant: Variant, md: &Md) -> (TestFmu, Fmu) {
     (file, fmu)
 }
 
-fn opts(stop: f64, step: f64) -> SimulationOptions {
-    SimulationOptions {
+fn opts(stop: f64, step: f64) -> SimulationSpec {
+    SimulationSpec {
         start_time: Some(0.0),
         stop_time: Some(stop),
         step_size: Some(step),
@@ -40,7 +87,7 @@ fn a_run_with_start_values_matches_the_closed_form_solution() {
     let (_f, fmu) = open(Variant::FirstOrder, &Md::default());
     let result = simulate(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             start_values: pairs(&[("k", "0.7"), ("x0", "2"), ("gain", "3")]),
             output_variables: vec!["y".into(), "steps".into(), "positive".into()],
             ..opts(5.0, 0.1)
@@ -71,7 +118,7 @@ fn an_fmu_that_terminates_itself_ends_the_run_with_a_row_at_its_last_successful_
     let (_f, fmu) = open(Variant::TerminatesAt095, &Md::default());
     let result = simulate(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             output_variables: vec!["x".into()],
             ..opts(2.0, 0.1)
         },
@@ -151,15 +198,16 @@ fn each_row_reaches_the_recorder_before_the_next_step() {
     let events = Arc::new(Mutex::new(Vec::new()));
     let log = events.clone();
     let mut recorder = Events(events.clone());
-    simulate_streaming(
+    simulate_streaming_with(
         &fmu,
-        SimulationOptions {
+        opts(0.3, 0.1),
+        Extras {
             call_logger: Some(Box::new(move |line| {
                 if line.starts_with("fmi2DoStep") {
                     log.lock().unwrap().push("step".into());
                 }
             })),
-            ..opts(0.3, 0.1)
+            ..Extras::default()
         },
         &mut recorder,
     )
@@ -176,7 +224,7 @@ fn the_output_interval_keeps_every_kth_row_of_the_full_run() {
     let full = simulate(&fmu, opts(2.0, 0.1)).unwrap();
     let sparse = simulate(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             output_interval: Some(0.5),
             ..opts(2.0, 0.1)
         },
@@ -201,18 +249,21 @@ fn an_input_table_is_held_between_rows_unless_interpolated() {
     let run = |interpolation| {
         let applied = Arc::new(Mutex::new(Vec::new()));
         let log = applied.clone();
-        simulate(
+        simulate_with(
             &fmu,
-            SimulationOptions {
-                inputs: Some(table.clone()),
+            SimulationSpec {
                 interpolation,
+                ..opts(2.0, 0.25)
+            },
+            Extras {
+                inputs: Some(table.clone()),
                 call_logger: Some(Box::new(move |line| {
                     if let Some(rest) = line.strip_prefix("fmi2SetReal(vr=[4], nvr=1, value=[") {
                         let v: f64 = rest.split(']').next().unwrap().parse().unwrap();
                         log.lock().unwrap().push(v);
                     }
                 })),
-                ..opts(2.0, 0.25)
+                ..Extras::default()
             },
         )
         .unwrap();
@@ -255,7 +306,7 @@ fn the_timeout_stops_the_run_with_the_time_reached() {
     let (_f, fmu) = open(Variant::FirstOrder, &Md::default());
     let err = simulate(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             timeout: Some(Duration::ZERO),
             ..opts(1.0, 0.1)
         },
@@ -272,9 +323,9 @@ fn values_tolerance_and_stop_time_reach_the_fmu_in_the_right_phase() {
     let (_f, fmu) = open(Variant::FirstOrder, &Md::default());
     let calls = Arc::new(Mutex::new(Vec::<String>::new()));
     let log = calls.clone();
-    simulate(
+    simulate_with(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             relative_tolerance: Some(1e-4),
             start_values: pairs(&[
                 ("k", "2"),
@@ -283,10 +334,13 @@ fn values_tolerance_and_stop_time_reach_the_fmu_in_the_right_phase() {
                 ("label", "run 1"),
             ]),
             constant_inputs: pairs(&[("u", "0.5")]),
+            ..opts(0.2, 0.1)
+        },
+        Extras {
             call_logger: Some(Box::new(move |line| {
                 log.lock().unwrap().push(line.to_string())
             })),
-            ..opts(0.2, 0.1)
+            ..Extras::default()
         },
     )
     .unwrap();
@@ -317,14 +371,17 @@ fn debug_logging_turns_on_the_fmu_messages_of_the_declared_categories() {
     let (_f, fmu) = open(Variant::FirstOrder, &Md::default());
     let seen = Arc::new(Mutex::new(Vec::<String>::new()));
     let sink = seen.clone();
-    simulate(
+    simulate_with(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             debug_logging: Some(vec!["logEvents".into()]),
+            ..opts(0.2, 0.1)
+        },
+        Extras {
             message_handler: Some(Arc::new(move |r: &fmi2::LogRecord| {
                 sink.lock().unwrap().push(r.message.clone())
             })),
-            ..opts(0.2, 0.1)
+            ..Extras::default()
         },
     )
     .unwrap();
@@ -335,7 +392,7 @@ fn debug_logging_turns_on_the_fmu_messages_of_the_declared_categories() {
     );
     let err = simulate(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             debug_logging: Some(vec!["logEvent".into()]),
             ..opts(0.2, 0.1)
         },
@@ -354,7 +411,7 @@ fn the_csv_recorder_writes_a_header_and_one_line_per_row() {
     let mut csv = fmi2::CsvRecorder::new(Vec::new());
     simulate_streaming(
         &fmu,
-        SimulationOptions {
+        SimulationSpec {
             output_variables: vec!["steps".into(), "positive".into(), "label".into()],
             ..opts(0.2, 0.1)
         },

@@ -1,7 +1,12 @@
 //! The typed errors of isolation.
 
+use std::io;
 use std::path::PathBuf;
 use std::time::Duration;
+
+use fmi2::simulation::RecorderError;
+
+use crate::protocol::RemoteError;
 
 /// How a worker stopped serving.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -46,8 +51,12 @@ impl std::fmt::Display for Death {
 #[non_exhaustive]
 pub enum WorkerError {
     /// The worker process could not be started or did not connect.
-    #[error("cannot start the FMU worker {program}: {reason}")]
-    Spawn { program: PathBuf, reason: String },
+    #[error("cannot start the FMU worker {}", .program.display())]
+    Spawn {
+        program: PathBuf,
+        #[source]
+        source: SpawnError,
+    },
     /// The worker crashed, exited or hung while running the FMU.
     #[error(
         "the FMU {fmu} {death} during {call} at t = {time}{}",
@@ -73,9 +82,63 @@ pub enum WorkerError {
     /// The worker answered something that does not fit the protocol.
     #[error("the FMU worker of {fmu} broke the protocol: {reason}")]
     Protocol { fmu: String, reason: String },
-    /// The isolated simulation failed inside the worker (fmi2's message).
-    #[error("{0}")]
-    Simulation(String),
+    /// The isolated run failed inside the worker (opening the FMU,
+    /// planning or running it): the worker's error, with its causes.
+    #[error(transparent)]
+    Simulation(RemoteError),
+    /// The recorder failed on a row the worker sent (e.g. writing the
+    /// output file).
+    #[error("recording a row")]
+    Recording(#[source] RecorderError),
+}
+
+/// Why a worker process could not be started.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SpawnError {
+    #[error("creating its socket directory")]
+    SocketDirectory(#[source] io::Error),
+    #[error("binding {}", .socket.display())]
+    Bind {
+        socket: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("creating its black box")]
+    BlackBox(#[source] io::Error),
+    #[error("sharing its black box")]
+    ShareBlackBox(#[source] io::Error),
+    /// The program could not be run (the system's reason says it all).
+    #[error(transparent)]
+    Start(io::Error),
+    #[error("reading its output")]
+    ReadOutput(#[source] io::Error),
+    #[error("cloning its socket")]
+    CloneSocket(#[source] io::Error),
+    #[error("setting up its socket")]
+    SetUpSocket(#[source] io::Error),
+    #[error("accepting its connection")]
+    Accept(#[source] io::Error),
+    /// It ended before connecting, having printed `output`.
+    #[error("it ended ({status}) before connecting{}", printed(.output))]
+    EndedBeforeConnecting {
+        status: std::process::ExitStatus,
+        output: Vec<String>,
+    },
+    /// It did not connect in time, having printed `output`.
+    #[error("it did not connect within {} s{}", .after.as_secs(), printed(.output))]
+    NoConnection {
+        after: Duration,
+        output: Vec<String>,
+    },
+}
+
+fn printed(output: &[String]) -> String {
+    if output.is_empty() {
+        String::new()
+    } else {
+        format!("; it printed:\n    {}", output.join("\n    "))
+    }
 }
 
 fn log_lines(log: &[String], omitted: &Omitted) -> String {

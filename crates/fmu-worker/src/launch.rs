@@ -40,7 +40,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::black_box::read_black_box;
-use crate::error::{signal_name, Death, WorkerError};
+use crate::error::{signal_name, Death, SpawnError, WorkerError};
 use crate::group;
 use crate::output::{self, with_marker, Kept, SharedKept, MAX_LINE};
 use crate::protocol::{self, Reply, Request};
@@ -224,23 +224,26 @@ impl Connection {
     /// Start a worker for the FMU described as `fmu`.
     pub fn spawn(options: &IsolationOptions, fmu: String) -> Result<Connection, WorkerError> {
         let program = options.command.program.clone();
-        let spawn_err = |reason: String| WorkerError::Spawn {
+        let spawn_err = |source: SpawnError| WorkerError::Spawn {
             program: program.clone(),
-            reason,
+            source,
         };
         sweep_stale_dirs();
         let dir = tempfile::Builder::new()
             .prefix(&format!("tclrl-worker-{}-", std::process::id()))
             .tempdir()
-            .map_err(|e| spawn_err(format!("creating its socket directory: {e}")))?;
+            .map_err(|e| spawn_err(SpawnError::SocketDirectory(e)))?;
         let socket = dir.path().join("s");
-        let listener = UnixListener::bind(&socket)
-            .map_err(|e| spawn_err(format!("binding {}: {e}", socket.display())))?;
-        let black_box =
-            tempfile::tempfile().map_err(|e| spawn_err(format!("creating its black box: {e}")))?;
+        let listener = UnixListener::bind(&socket).map_err(|source| {
+            spawn_err(SpawnError::Bind {
+                socket: socket.clone(),
+                source,
+            })
+        })?;
+        let black_box = tempfile::tempfile().map_err(|e| spawn_err(SpawnError::BlackBox(e)))?;
         let child_box = black_box
             .try_clone()
-            .map_err(|e| spawn_err(format!("sharing its black box: {e}")))?;
+            .map_err(|e| spawn_err(SpawnError::ShareBlackBox(e)))?;
         let mut child = Command::new(&options.command.program)
             .args(&options.command.args)
             .arg(&socket)
@@ -250,7 +253,7 @@ impl Connection {
             // A group of its own: whatever the FMU forks is killed with it.
             .process_group(0)
             .spawn()
-            .map_err(|e| spawn_err(e.to_string()))?;
+            .map_err(|e| spawn_err(SpawnError::Start(e)))?;
         let end_child = |child: &mut Child| {
             group::kill(child);
             let _ = child.wait();
@@ -274,24 +277,19 @@ impl Connection {
                 Ok(t) => threads.push(t),
                 Err(e) => {
                     end_child(&mut child);
-                    return Err(spawn_err(format!("reading its output: {e}")));
+                    return Err(spawn_err(SpawnError::ReadOutput(e)));
                 }
             }
         }
         let stream = match accept(&listener, &mut child) {
             Ok(s) => s,
-            Err(reason) => {
+            Err(failure) => {
                 end_child(&mut child);
                 for t in threads {
                     let _ = t.join();
                 }
-                let (lines, _) = output::report(&kept);
-                let output = if lines.is_empty() {
-                    String::new()
-                } else {
-                    format!("; it printed:\n    {}", lines.join("\n    "))
-                };
-                return Err(spawn_err(format!("{reason}{output}")));
+                let (output, _) = output::report(&kept);
+                return Err(spawn_err(failure.with_output(output)));
             }
         };
         drop(listener);
@@ -300,7 +298,7 @@ impl Connection {
             Ok(w) => w,
             Err(e) => {
                 end_child(&mut child);
-                return Err(spawn_err(format!("cloning its socket: {e}")));
+                return Err(spawn_err(SpawnError::CloneSocket(e)));
             }
         };
         Ok(Connection {
@@ -484,32 +482,47 @@ impl Connection {
     }
 }
 
+/// Why a worker did not connect; what it printed is added by the caller.
+enum NoConnection {
+    Ended(std::process::ExitStatus),
+    TimedOut,
+    Socket(SpawnError),
+}
+
+impl NoConnection {
+    fn with_output(self, output: Vec<String>) -> SpawnError {
+        match self {
+            NoConnection::Ended(status) => SpawnError::EndedBeforeConnecting { status, output },
+            NoConnection::TimedOut => SpawnError::NoConnection {
+                after: CONNECT_TIMEOUT,
+                output,
+            },
+            NoConnection::Socket(e) => e,
+        }
+    }
+}
+
 /// Wait for the worker to connect (or to die trying).
-fn accept(listener: &UnixListener, child: &mut Child) -> Result<UnixStream, String> {
-    listener
-        .set_nonblocking(true)
-        .map_err(|e| format!("setting up its socket: {e}"))?;
+fn accept(listener: &UnixListener, child: &mut Child) -> Result<UnixStream, NoConnection> {
+    let set_up = |e| NoConnection::Socket(SpawnError::SetUpSocket(e));
+    listener.set_nonblocking(true).map_err(set_up)?;
     let started = Instant::now();
     loop {
         match listener.accept() {
             Ok((s, _)) => {
-                s.set_nonblocking(false)
-                    .map_err(|e| format!("setting up its socket: {e}"))?;
+                s.set_nonblocking(false).map_err(set_up)?;
                 return Ok(s);
             }
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
                 if let Ok(Some(status)) = child.try_wait() {
-                    return Err(format!("it ended ({status}) before connecting"));
+                    return Err(NoConnection::Ended(status));
                 }
                 if started.elapsed() > CONNECT_TIMEOUT {
-                    return Err(format!(
-                        "it did not connect within {} s",
-                        CONNECT_TIMEOUT.as_secs()
-                    ));
+                    return Err(NoConnection::TimedOut);
                 }
                 std::thread::sleep(Duration::from_micros(200));
             }
-            Err(e) => return Err(format!("accepting its connection: {e}")),
+            Err(e) => return Err(NoConnection::Socket(SpawnError::Accept(e))),
         }
     }
 }

@@ -8,9 +8,11 @@
 //!   worker (one round trip per episode step, see [`proxy`]): everything
 //!   that drives a `Simulator` (environments, experiments) runs on it
 //!   unchanged, with the same FMI calls and values as in process.
-//! * [`simulate_isolated`] runs fmi2's simulation loop (`fmu simulate`) in a
-//!   worker and streams its rows back; [`smoke_test_isolated`] runs fmi2's
-//!   life-cycle smoke test (`fmu validate --run`) in one.
+//! * [`simulate_fmu`] is the one FMU simulation (`fmu simulate`, fmpy's
+//!   `simulate_fmu`): fmi2's simulation loop on either interface, in
+//!   process or in a worker that gets the [`fmi2::SimulationSpec`] as it
+//!   is and streams the rows back ([`Isolation`]); [`smoke_test_isolated`]
+//!   runs fmi2's life-cycle smoke test (`fmu validate --run`) in a worker.
 //! * The worker is [`worker_main`], served by `tclrl __fmu-worker` (the CLI
 //!   runs itself, [`WorkerCommand::this_executable`]) or by the
 //!   `tclrl-fmu-worker` binary of this crate, for front ends that are not
@@ -34,11 +36,11 @@ mod serve;
 mod simulate;
 mod smoke;
 
-pub use error::{Death, Omitted, WorkerError};
+pub use error::{Death, Omitted, SpawnError, WorkerError};
 pub use launch::{IsolationOptions, WorkerCommand};
 pub use output::{KEPT_BYTES, KEPT_LINE, KEPT_LINES, MAX_LINE};
-pub use protocol::Drive;
+pub use protocol::{Drive, RemoteError};
 pub use proxy::IsolatedSimulator;
 pub use serve::worker_main;
-pub use simulate::simulate_isolated;
+pub use simulate::{simulate_fmu, Isolation, SimulateError};
 pub use smoke::smoke_test_isolated;

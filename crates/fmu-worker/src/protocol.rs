@@ -53,77 +53,55 @@ impl Op {
     }
 }
 
-/// How the worker drives the FMU: its interface and, for Model Exchange,
-/// the integrator ([`me_driver::DriverOptions`] as data).
+/// How the worker drives the FMU: its interface (`None`: the FMU's
+/// default) and, for Model Exchange, the integrator.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Drive {
-    /// `Some(true)`: Model Exchange, `Some(false)`: Co-Simulation, `None`:
-    /// the FMU's default.
-    pub model_exchange: Option<bool>,
-    /// The integration method's name (`bdf`, `tsit45`); empty: the default.
-    pub method: String,
-    pub relative_tolerance: Option<f64>,
-    pub absolute_tolerance: Option<f64>,
+    pub interface: Option<fmi2::Interface>,
+    pub driver: me_driver::DriverOptions,
 }
 
 impl Drive {
     /// `interface` (`None`: the FMU's default) integrated with `driver`.
     pub fn new(interface: Option<fmi2::Interface>, driver: &me_driver::DriverOptions) -> Drive {
         Drive {
-            model_exchange: interface.map(|i| i == fmi2::Interface::ModelExchange),
-            method: driver.method.name().to_string(),
-            relative_tolerance: driver.relative_tolerance,
-            absolute_tolerance: driver.absolute_tolerance,
+            interface,
+            driver: driver.clone(),
         }
-    }
-
-    /// The interface asked for.
-    pub fn interface(&self) -> Option<fmi2::Interface> {
-        self.model_exchange.map(|me| {
-            if me {
-                fmi2::Interface::ModelExchange
-            } else {
-                fmi2::Interface::CoSimulation
-            }
-        })
-    }
-
-    /// The integrator's options.
-    pub fn driver(&self) -> Result<me_driver::DriverOptions, String> {
-        let mut d = me_driver::DriverOptions {
-            relative_tolerance: self.relative_tolerance,
-            absolute_tolerance: self.absolute_tolerance,
-            ..me_driver::DriverOptions::default()
-        };
-        if !self.method.is_empty() {
-            d.method = self.method.parse()?;
-        }
-        Ok(d)
     }
 }
 
-/// Options of an isolated `fmu simulate` (those of
-/// [`fmi2::SimulationOptions`] that are data; the input file is read by the
-/// worker).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct SimulateRequest {
-    pub start_time: Option<f64>,
-    pub stop_time: Option<f64>,
-    pub step_size: Option<f64>,
-    pub output_interval: Option<f64>,
-    pub relative_tolerance: Option<f64>,
-    pub start_values: Vec<(String, String)>,
-    pub constant_inputs: Vec<(String, String)>,
-    pub input_file: Option<PathBuf>,
-    pub interpolate: bool,
-    pub output_variables: Vec<String>,
-    pub timeout_s: Option<f64>,
-    pub debug_logging: Option<Vec<String>>,
-    pub instance_name: Option<String>,
-    /// Send every FMI call's trace line (`--fmi-logging`).
-    pub trace_calls: bool,
-    /// The interface and integrator.
-    pub drive: Drive,
+/// An error of the worker's side as it crosses the process boundary: its
+/// message and, as its source, what caused it, so that the parent reports
+/// it as the same chain.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RemoteError {
+    pub message: String,
+    pub cause: Option<Box<RemoteError>>,
+}
+
+impl RemoteError {
+    /// `e` and its chain of sources.
+    pub fn new(e: &(dyn std::error::Error + 'static)) -> RemoteError {
+        RemoteError {
+            message: e.to_string(),
+            cause: e.source().map(|s| Box::new(RemoteError::new(s))),
+        }
+    }
+}
+
+impl std::fmt::Display for RemoteError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for RemoteError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.cause
+            .as_deref()
+            .map(|c| c as &(dyn std::error::Error + 'static))
+    }
 }
 
 /// Parent to worker.
@@ -137,11 +115,14 @@ pub enum Request {
     },
     /// `ops` in order, then read `get` (if any) into the reply.
     Batch { ops: Vec<Op>, get: Option<Vec<u32>> },
-    /// Run fmi2's simulation loop, streaming its rows.
+    /// Run fmi2's simulation loop, streaming its rows (and with
+    /// `trace_calls` every FMI call's trace line, `--fmi-logging`).
     Simulate {
         fmu: PathBuf,
         unpack_cache: Option<PathBuf>,
-        options: Box<SimulateRequest>,
+        spec: Box<fmi2::SimulationSpec>,
+        driver: me_driver::DriverOptions,
+        trace_calls: bool,
     },
     /// Run fmi2's life-cycle smoke test (`fmu validate --run`) with
     /// `steps` steps, streaming each call's trace line.
@@ -306,7 +287,7 @@ pub enum Reply {
         last_time: f64,
     },
     /// `fmu simulate` failed (or opening the FMU did).
-    SimulationFailed(String),
+    SimulationFailed(RemoteError),
     /// The smoke test ran to its end: its first failure, if any.
     SmokeTestDone { failure: Option<String> },
 }
@@ -410,6 +391,57 @@ mod tests {
         let e = recv::<Reply>(&mut &wire[..], &mut buf).unwrap_err();
         assert_eq!(e.kind(), io::ErrorKind::UnexpectedEof);
         assert!(buf.capacity() < 1 << 20, "{} bytes", buf.capacity());
+    }
+
+    #[test]
+    fn a_simulation_spec_crosses_the_boundary_as_it_is() {
+        let request = Request::Simulate {
+            fmu: "m.fmu".into(),
+            unpack_cache: Some("/cache".into()),
+            spec: Box::new(fmi2::SimulationSpec {
+                interface: Some(fmi2::Interface::ModelExchange),
+                stop_time: Some(0.1 + 0.2),
+                start_values: vec![("k".into(), "0.7".into())],
+                input_file: Some("u.csv".into()),
+                interpolation: fmi2::Interpolation::Linear,
+                timeout: Some(std::time::Duration::from_millis(1500)),
+                debug_logging: Some(Vec::new()),
+                instance_name: Some("tclrl".into()),
+                ..Default::default()
+            }),
+            driver: me_driver::DriverOptions {
+                method: me_driver::Method::Tsit45,
+                absolute_tolerance: Some(1e-9),
+                ..Default::default()
+            },
+            trace_calls: true,
+        };
+        let (mut buf, mut wire) = (Vec::new(), Vec::new());
+        send(&mut wire, &request, &mut buf).unwrap();
+        let back: Request = recv(&mut &wire[..], &mut buf).unwrap().unwrap();
+        assert_eq!(back, request);
+    }
+
+    #[test]
+    fn a_worker_side_error_keeps_its_causes_across_the_boundary() {
+        #[derive(Debug, thiserror::Error)]
+        #[error("opening m.fmu")]
+        struct Opening(#[source] std::io::Error);
+        let e = Opening(io::Error::new(io::ErrorKind::NotFound, "no such file"));
+        let (mut buf, mut wire) = (Vec::new(), Vec::new());
+        send(
+            &mut wire,
+            &Reply::SimulationFailed(RemoteError::new(&e)),
+            &mut buf,
+        )
+        .unwrap();
+        let Some(Reply::SimulationFailed(back)) = recv(&mut &wire[..], &mut buf).unwrap() else {
+            panic!("not a failure")
+        };
+        assert_eq!(back.to_string(), "opening m.fmu");
+        let cause = std::error::Error::source(&back).expect("its cause");
+        assert_eq!(cause.to_string(), "no such file");
+        assert!(cause.source().is_none());
     }
 
     #[test]

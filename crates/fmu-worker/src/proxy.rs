@@ -65,7 +65,7 @@ impl IsolatedSimulator {
     ) -> Result<IsolatedSimulator, WorkerError> {
         let label = format!("{} ({})", md.model_name, fmu.display());
         let interface = drive
-            .interface()
+            .interface
             .or_else(|| fmi2::default_interface(md))
             .unwrap_or(fmi2::Interface::CoSimulation);
         let mut conn = Connection::spawn(options, label)?;

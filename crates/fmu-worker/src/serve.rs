@@ -16,17 +16,50 @@ use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use fmi2::simulation::{check_log_categories, simulate_stepper, OutputColumn, RecorderError};
+use fmi2::simulation::{OutputColumn, RecorderError};
 use fmi2::{
-    Fmu, InstanceOptions, Interface, LogRecord, OpenOptions, Recorder, SimulationEnd,
-    SimulationOptions, SimulationPlan,
+    Fmi2Error, Fmu, InstanceOptions, LogRecord, OpenOptions, Recorder, SimulationEnd,
+    SimulationPlan, SimulationSpec,
 };
 use fmu_backend::{FmuSimulator, SimulatorHooks};
+use me_driver::DriverOptions;
 use simulator::{SimError, Simulator, StepOutcome, VarId};
 
-use crate::black_box::{self, Announced, BlackBox, SharedBlackBox};
+use crate::black_box::{self, BlackBox, SharedBlackBox};
 use crate::output::{cut_to, MAX_LINE};
-use crate::protocol::{self, Drive, Op, Reply, Request, SimulateRequest, WireValue};
+use crate::protocol::{self, Drive, Op, RemoteError, Reply, Request, WireValue};
+use crate::simulate::run_in_process;
+
+/// Why a worker stopped serving before its parent closed the connection
+/// (printed on its stderr: the parent then reports the worker's exit).
+#[derive(Debug, thiserror::Error)]
+enum ServeError {
+    #[error("black box")]
+    BlackBox(#[source] std::io::Error),
+    #[error("{}", .socket.display())]
+    Connect {
+        socket: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cloning the socket")]
+    CloneSocket(#[source] std::io::Error),
+    #[error("reading the request")]
+    ReadRequest(#[source] std::io::Error),
+    #[error("unexpected first request {0}")]
+    UnexpectedRequest(String),
+    #[error("answering the parent")]
+    Reply(#[source] std::io::Error),
+}
+
+/// Opening the FMU in the worker failed.
+#[derive(Debug, thiserror::Error)]
+#[error("opening {}", .path.display())]
+struct OpenError {
+    path: PathBuf,
+    #[source]
+    source: Fmi2Error,
+}
 
 /// The parent's end of the socket, shared by the main loop, the FMU's log
 /// messages and (in `fmu simulate`) the call trace.
@@ -62,7 +95,13 @@ pub fn worker_main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     match serve(&socket) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("tclrl FMU worker: {e}");
+            let mut text = e.to_string();
+            let mut cause = std::error::Error::source(&e);
+            while let Some(c) = cause {
+                text.push_str(&format!(": {c}"));
+                cause = c.source();
+            }
+            eprintln!("tclrl FMU worker: {text}");
             ExitCode::from(2)
         }
     }
@@ -83,15 +122,18 @@ fn watch_parent() {
         });
 }
 
-fn serve(socket: &Path) -> Result<(), String> {
+fn serve(socket: &Path) -> Result<(), ServeError> {
     let black_box: File = std::io::stdin()
         .as_fd()
         .try_clone_to_owned()
         .map(File::from)
-        .map_err(|e| format!("black box: {e}"))?;
-    let stream = UnixStream::connect(socket).map_err(|e| format!("{}: {e}", socket.display()))?;
+        .map_err(ServeError::BlackBox)?;
+    let stream = UnixStream::connect(socket).map_err(|source| ServeError::Connect {
+        socket: socket.to_path_buf(),
+        source,
+    })?;
     watch_parent();
-    let mut reader = BufReader::new(stream.try_clone().map_err(|e| e.to_string())?);
+    let mut reader = BufReader::new(stream.try_clone().map_err(ServeError::CloneSocket)?);
     let sink: SharedSink = Arc::new(Mutex::new(Sink {
         out: BufWriter::with_capacity(64 << 10, stream),
         buf: Vec::new(),
@@ -99,7 +141,7 @@ fn serve(socket: &Path) -> Result<(), String> {
     }));
     let mut rbuf = Vec::new();
     let first: Option<Request> =
-        protocol::recv(&mut reader, &mut rbuf).map_err(|e| format!("reading the request: {e}"))?;
+        protocol::recv(&mut reader, &mut rbuf).map_err(ServeError::ReadRequest)?;
     match first {
         None => Ok(()),
         Some(Request::Open {
@@ -118,14 +160,24 @@ fn serve(socket: &Path) -> Result<(), String> {
         Some(Request::Simulate {
             fmu,
             unpack_cache,
-            options,
-        }) => serve_simulation(&fmu, unpack_cache, *options, &sink, black_box),
+            spec,
+            driver,
+            trace_calls,
+        }) => serve_simulation(
+            &fmu,
+            unpack_cache,
+            &spec,
+            &driver,
+            trace_calls,
+            &sink,
+            black_box,
+        ),
         Some(Request::SmokeTest {
             fmu,
             unpack_cache,
             steps,
         }) => serve_smoke_test(&fmu, unpack_cache, steps, &sink, black_box),
-        Some(other) => Err(format!("unexpected first request {other:?}")),
+        Some(other) => Err(ServeError::UnexpectedRequest(format!("{other:?}"))),
     }
 }
 
@@ -152,7 +204,7 @@ fn message_handler(sink: &SharedSink) -> fmi2::MessageHandler {
     })
 }
 
-fn open(fmu: &Path, unpack_cache: Option<PathBuf>) -> Result<Fmu, String> {
+fn open(fmu: &Path, unpack_cache: Option<PathBuf>) -> Result<Fmu, OpenError> {
     Fmu::open_with(
         fmu,
         &OpenOptions {
@@ -160,12 +212,16 @@ fn open(fmu: &Path, unpack_cache: Option<PathBuf>) -> Result<Fmu, String> {
             ..OpenOptions::default()
         },
     )
-    .map_err(|e| format!("opening {}: {e}", fmu.display()))
+    .map_err(|source| OpenError {
+        path: fmu.to_path_buf(),
+        source,
+    })
 }
 
-fn fail_open(sink: &SharedSink, message: String) -> Result<(), String> {
+/// Tells the parent the request failed before it could be served.
+fn fail_open(sink: &SharedSink, e: &(dyn std::error::Error + 'static)) -> Result<(), ServeError> {
     let mut s = lock(sink);
-    let _ = s.send(&Reply::SimulationFailed(message));
+    let _ = s.send(&Reply::SimulationFailed(RemoteError::new(e)));
     let _ = s.flush();
     Ok(())
 }
@@ -178,10 +234,10 @@ fn serve_simulator(
     sink: &SharedSink,
     black_box: File,
     rbuf: &mut Vec<u8>,
-) -> Result<(), String> {
+) -> Result<(), ServeError> {
     let fmu = match open(path, unpack_cache) {
         Ok(f) => f,
-        Err(m) => return fail_open(sink, m),
+        Err(e) => return fail_open(sink, &e),
     };
     let mut black_box = BlackBox::new(black_box);
     let hooks = SimulatorHooks {
@@ -190,23 +246,19 @@ fn serve_simulator(
         })),
         messages: Some(message_handler(sink)),
     };
-    let driver = match drive.driver() {
-        Ok(d) => d,
-        Err(m) => return fail_open(sink, m),
-    };
     let mut sim = match FmuSimulator::with_interface_and_hooks(
         Arc::new(fmu),
-        drive.interface(),
-        driver,
+        drive.interface,
+        drive.driver.clone(),
         hooks,
     ) {
         Ok(s) => s,
-        Err(e) => return fail_open(sink, e.to_string()),
+        Err(e) => return fail_open(sink, &e),
     };
     {
         let mut s = lock(sink);
-        s.send(&Reply::Opened).map_err(|e| e.to_string())?;
-        s.flush().map_err(|e| e.to_string())?;
+        s.send(&Reply::Opened).map_err(ServeError::Reply)?;
+        s.flush().map_err(ServeError::Reply)?;
     }
     let mut ids: Vec<VarId> = Vec::new();
     let mut values: Vec<f64> = Vec::new();
@@ -389,52 +441,6 @@ fn call_logger(
     })
 }
 
-fn simulation_options(
-    o: SimulateRequest,
-    sink: &SharedSink,
-    black_box: &SharedBlackBox,
-) -> Result<SimulationOptions, String> {
-    let inputs = o
-        .input_file
-        .as_deref()
-        .map(fmi2::InputTable::from_csv_path)
-        .transpose()
-        .map_err(|e| e.to_string())?;
-    let timeout = o
-        .timeout_s
-        .map(Duration::try_from_secs_f64)
-        .transpose()
-        .map_err(|e| format!("timeout: {e}"))?;
-    let to = if o.trace_calls {
-        TraceTo::Buffered
-    } else {
-        TraceTo::Heartbeats
-    };
-    let call_logger = call_logger(sink, black_box.clone(), o.start_time.unwrap_or(0.0), to);
-    Ok(SimulationOptions {
-        interface: o.drive.interface(),
-        start_time: o.start_time,
-        stop_time: o.stop_time,
-        step_size: o.step_size,
-        output_interval: o.output_interval,
-        relative_tolerance: o.relative_tolerance,
-        start_values: o.start_values,
-        constant_inputs: o.constant_inputs,
-        inputs,
-        interpolation: if o.interpolate {
-            fmi2::Interpolation::Linear
-        } else {
-            fmi2::Interpolation::Hold
-        },
-        output_variables: o.output_variables,
-        timeout,
-        debug_logging: o.debug_logging,
-        call_logger: Some(call_logger),
-        message_handler: Some(message_handler(sink)),
-        instance_name: o.instance_name,
-    })
-}
-
 /// The time a traced `fmi2DoStep` call stepped to (its communication point
 /// plus its step size).
 fn time_after_step(line: &str) -> Option<f64> {
@@ -451,29 +457,41 @@ fn time_after_step(line: &str) -> Option<f64> {
 fn serve_simulation(
     path: &Path,
     unpack_cache: Option<PathBuf>,
-    request: SimulateRequest,
+    spec: &SimulationSpec,
+    driver: &DriverOptions,
+    trace_calls: bool,
     sink: &SharedSink,
     black_box: File,
-) -> Result<(), String> {
+) -> Result<(), ServeError> {
     let fmu = match open(path, unpack_cache) {
         Ok(f) => f,
-        Err(m) => return fail_open(sink, m),
-    };
-    let driver = match request.drive.driver() {
-        Ok(d) => d,
-        Err(m) => return fail_open(sink, m),
+        Err(e) => return fail_open(sink, &e),
     };
     let black_box = BlackBox::shared(black_box);
-    let options = match simulation_options(request, sink, &black_box) {
-        Ok(o) => o,
-        Err(m) => return fail_open(sink, m),
+    let plan = match SimulationPlan::new(fmu.model_description(), spec) {
+        Ok(p) => p,
+        Err(e) => return fail_open(sink, &e),
     };
+    let to = if trace_calls {
+        TraceTo::Buffered
+    } else {
+        TraceTo::Heartbeats
+    };
+    let call_logger = call_logger(sink, black_box.clone(), spec.start_time.unwrap_or(0.0), to);
+    let instance_options = plan.instance_options(Some(call_logger), Some(message_handler(sink)));
     let mut rows = RowSender {
         sink: sink.clone(),
         columns: Vec::new(),
         values: Vec::new(),
     };
-    let result = simulate_announced(&fmu, options, driver, &mut rows, &black_box);
+    let result = run_in_process(
+        &fmu,
+        &plan,
+        driver,
+        instance_options,
+        &mut rows,
+        Some(&black_box),
+    );
     drop(fmu);
     let reply = match result {
         Ok(summary) => Reply::Finished {
@@ -485,52 +503,11 @@ fn serve_simulation(
             rows: summary.rows,
             last_time: summary.last_time,
         },
-        Err(e) => Reply::SimulationFailed(e.to_string()),
+        Err(e) => Reply::SimulationFailed(RemoteError::new(&e)),
     };
     let mut s = lock(sink);
-    s.send(&reply).map_err(|e| e.to_string())?;
-    s.flush().map_err(|e| e.to_string())
-}
-
-/// `me_driver::simulate_streaming` (the very loop of an `fmu simulate` in
-/// process), its stepper [`Announced`]: each FMI call is in the black box
-/// before it is made.
-fn simulate_announced(
-    fmu: &Fmu,
-    mut options: SimulationOptions,
-    driver: me_driver::DriverOptions,
-    recorder: &mut dyn Recorder,
-    black_box: &SharedBlackBox,
-) -> Result<fmi2::SimulationSummary, fmi2::SimulationError> {
-    let plan = SimulationPlan::new(fmu.model_description(), &options)?;
-    check_log_categories(fmu, &options)?;
-    let name = options
-        .instance_name
-        .clone()
-        .unwrap_or_else(|| "instance".into());
-    let instance_options = InstanceOptions {
-        visible: false,
-        logging_on: options.debug_logging.is_some(),
-        call_logger: options.call_logger.take(),
-        message_handler: options.message_handler.take(),
-    };
-    black_box::lock(black_box).entering("fmi2Instantiate", plan.grid.start);
-    if plan.interface == Interface::CoSimulation {
-        let inst = fmu.instantiate_with(&name, instance_options)?;
-        let mut stepper = Announced {
-            inner: inst,
-            black_box: black_box.clone(),
-        };
-        simulate_stepper(&mut stepper, &plan, options, recorder)
-    } else {
-        let inst =
-            me_driver::ModelExchangeDriver::instantiate(fmu, &name, instance_options, driver)?;
-        let mut stepper = Announced {
-            inner: inst,
-            black_box: black_box.clone(),
-        };
-        simulate_stepper(&mut stepper, &plan, options, recorder)
-    }
+    s.send(&reply).map_err(ServeError::Reply)?;
+    s.flush().map_err(ServeError::Reply)
 }
 
 /// `fmu validate --run` in the worker: fmi2's smoke test, each call's
@@ -541,10 +518,10 @@ fn serve_smoke_test(
     steps: u64,
     sink: &SharedSink,
     black_box: File,
-) -> Result<(), String> {
+) -> Result<(), ServeError> {
     let fmu = match open(path, unpack_cache) {
         Ok(f) => f,
-        Err(m) => return fail_open(sink, m),
+        Err(e) => return fail_open(sink, &e),
     };
     let black_box = BlackBox::shared(black_box);
     let start = fmu
@@ -570,8 +547,8 @@ fn serve_smoke_test(
     s.send(&Reply::SmokeTestDone {
         failure: report.failure,
     })
-    .map_err(|e| e.to_string())?;
-    s.flush().map_err(|e| e.to_string())
+    .map_err(ServeError::Reply)?;
+    s.flush().map_err(ServeError::Reply)
 }
 
 #[cfg(test)]

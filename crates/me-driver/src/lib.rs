@@ -2,9 +2,9 @@
 //!
 //! [`ModelExchangeDriver`] owns an `fmi2::ModelExchangeInstance` and an ODE
 //! solver and implements [`fmi2::Stepper`] (`step(t, h) -> StepOutcome`,
-//! values by value reference, reset), so the simulation loop
-//! ([`simulate_streaming`]), `tclrl fmu simulate --interface me` and the
-//! environments drive either interface through [`AnyInstance`].
+//! values by value reference, reset), so fmi2's simulation loop
+//! (`fmi2::simulation::run`, as `tclrl fmu simulate --interface me` runs
+//! it) and the environments drive either interface through [`AnyInstance`].
 //!
 //! The solvers are [diffsol](https://crates.io/crates/diffsol)'s (pure
 //! Rust, MIT): [`Method::Bdf`] (variable order 1-5, for stiff models, the
@@ -34,21 +34,20 @@
 mod any;
 mod driver;
 mod integrator;
-mod simulate;
 
 pub use any::{AnyInstance, AnyState};
 pub use driver::{DriverState, DriverStatistics, ModelExchangeDriver};
 pub use integrator::IntegratorStatistics;
-pub use simulate::{simulate, simulate_fmu, simulate_plan, simulate_streaming};
 
 use fmi2::Fmi2Error;
+use serde::{Deserialize, Serialize};
 
 /// The relative tolerance when neither the options nor the FMU's
 /// `DefaultExperiment` give one (fmpy's default too).
 pub const DEFAULT_RELATIVE_TOLERANCE: f64 = 1e-5;
 
 /// The integration method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 pub enum Method {
     /// Variable-order BDF (1-5) with Newton iterations on a dense
     /// finite-difference Jacobian: for stiff models; the default, as
@@ -70,15 +69,21 @@ impl Method {
     }
 }
 
+/// A name that is none of [`Method`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown integration method '{name}' (expected bdf or tsit45)")]
+pub struct UnknownMethod {
+    /// The name given.
+    pub name: String,
+}
+
 impl std::str::FromStr for Method {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownMethod;
+    fn from_str(s: &str) -> Result<Self, UnknownMethod> {
         match s {
             "bdf" => Ok(Method::Bdf),
             "tsit45" => Ok(Method::Tsit45),
-            other => Err(format!(
-                "unknown integration method '{other}' (expected bdf or tsit45)"
-            )),
+            other => Err(UnknownMethod { name: other.into() }),
         }
     }
 }
@@ -89,8 +94,9 @@ impl std::fmt::Display for Method {
     }
 }
 
-/// How a [`ModelExchangeDriver`] integrates (all in one place).
-#[derive(Debug, Clone, PartialEq)]
+/// How a [`ModelExchangeDriver`] integrates (all in one place; data, so
+/// that a worker process can be told).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DriverOptions {
     /// The method.
     pub method: Method,

@@ -3,11 +3,11 @@
 
 mod common;
 
-use fmi2::{InputTable, Interface, SimulationEnd, SimulationOptions, SimulationResult};
+use fmi2::{InputTable, Interface, SimulationEnd, SimulationResult, SimulationSpec};
 use me_driver::{DriverOptions, Method};
 
 fn run(fmu: &std::path::Path, stop: f64, step: f64, method: Method, rtol: f64) -> SimulationResult {
-    run_with(fmu, stop, step, method, rtol, SimulationOptions::default())
+    run_with(fmu, stop, step, method, rtol, None)
 }
 
 fn run_with(
@@ -16,17 +16,18 @@ fn run_with(
     step: f64,
     method: Method,
     rtol: f64,
-    options: SimulationOptions,
+    inputs: Option<InputTable>,
 ) -> SimulationResult {
-    me_driver::simulate_fmu(
+    common::simulate(
         fmu,
-        SimulationOptions {
+        SimulationSpec {
             interface: Some(Interface::ModelExchange),
             stop_time: Some(stop),
             step_size: Some(step),
             relative_tolerance: Some(rtol),
-            ..options
+            ..SimulationSpec::default()
         },
+        inputs,
         DriverOptions {
             method,
             ..DriverOptions::default()
@@ -87,10 +88,7 @@ fn a_continuous_input_and_a_tunable_parameter_change_the_decay_as_solved() {
         0.1,
         Method::Bdf,
         1e-9,
-        SimulationOptions {
-            inputs: Some(table),
-            ..SimulationOptions::default()
-        },
+        Some(table),
     );
     // Before t = 1: 0.5 + 0.5 e^-t; after: x' = -2x + 0.5 from x(1).
     let x1 = 0.5 + 0.5 * (-1.0f64).exp();
@@ -200,14 +198,15 @@ fn stiff_linear_system_with_ratio_1e6_matches_its_closed_form_with_bdf() {
 
 #[test]
 fn the_explicit_method_gives_up_on_the_stiff_system_with_a_clear_error() {
-    let err = me_driver::simulate_fmu(
+    let err = common::simulate(
         common::model_fmu("stiff"),
-        SimulationOptions {
+        SimulationSpec {
             interface: Some(Interface::ModelExchange),
             stop_time: Some(2.0),
             step_size: Some(0.1),
-            ..SimulationOptions::default()
+            ..SimulationSpec::default()
         },
+        None,
         DriverOptions {
             method: Method::Tsit45,
             max_steps_per_communication_step: 2_000,
@@ -260,10 +259,7 @@ fn an_input_that_moves_an_event_indicator_across_zero_is_an_event_at_that_time()
             0.1,
             method,
             1e-9,
-            SimulationOptions {
-                inputs: Some(table.clone()),
-                ..SimulationOptions::default()
-            },
+            Some(table.clone()),
         );
         let (switches, t_switch, above) = (
             r.column("switches").unwrap(),

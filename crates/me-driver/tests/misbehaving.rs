@@ -4,19 +4,20 @@
 
 mod common;
 
-use fmi2::{Interface, SimulationOptions};
+use fmi2::{Interface, SimulationSpec};
 use me_driver::{DriverOptions, Method};
 
 fn run_err(fmu: &std::path::Path, stop: f64, step: f64, method: Method) -> String {
-    let result = me_driver::simulate_fmu(
+    let result = common::simulate(
         fmu,
-        SimulationOptions {
+        SimulationSpec {
             interface: Some(Interface::ModelExchange),
             stop_time: Some(stop),
             step_size: Some(step),
             relative_tolerance: Some(1e-8),
-            ..SimulationOptions::default()
+            ..SimulationSpec::default()
         },
+        None,
         DriverOptions {
             method,
             ..DriverOptions::default()

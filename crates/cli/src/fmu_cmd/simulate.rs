@@ -1,6 +1,7 @@
-//! `tclrl fmu simulate`: fmi2's simulation loop, with fmpy's / fmi-sim's
-//! options, streaming its CSV into a temporary file that is renamed into
-//! place only when the run succeeded.
+//! `tclrl fmu simulate`: the arguments (fmpy's / fmi-sim's options) as a
+//! `fmi2::SimulationSpec` for `fmu_worker::simulate_fmu`, its CSV streamed
+//! into a temporary file that is renamed into place only when the run
+//! succeeded.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -11,9 +12,9 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use fmi2::simulation::{OutputColumn, RecorderError};
 use fmi2::{
-    CsvRecorder, InputTable, Interpolation, Recorder, SimulationEnd, SimulationOptions,
-    SimulationPlan, Value,
+    CsvRecorder, Interpolation, Recorder, SimulationEnd, SimulationPlan, SimulationSpec, Value,
 };
+use fmu_worker::Isolation;
 use outfile::AtomicFile;
 
 #[derive(Args)]
@@ -132,8 +133,8 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     let archive = fmi2::FmuArchive::read(&args.fmu)
         .with_context(|| format!("reading {}", args.fmu.display()))?;
     crate::fmu_warnings::summarise(&args.fmu, archive.warnings(), false);
-    let mut options = options(args)?;
-    let plan = SimulationPlan::new(archive.model_description(), &options)?;
+    let (spec, driver) = spec(args)?;
+    let plan = SimulationPlan::new(archive.model_description(), &spec)?;
     check_size(&plan, args.force)?;
     let out = AtomicFile::create(&args.out)?;
     let call_log = match args.fmi_logging.as_deref() {
@@ -141,7 +142,7 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
         Some(p) if p == Path::new("-") => Some(CallLog::Stderr),
         Some(p) => Some(CallLog::File(Arc::new(Mutex::new(AtomicFile::create(p)?)))),
     };
-    options.call_logger = call_log.as_ref().map(|log| -> fmi2::CallLogger {
+    let call_logger = call_log.as_ref().map(|log| -> fmi2::CallLogger {
         match log {
             CallLog::Stderr => Box::new(|line: &str| eprintln!("{line}")),
             CallLog::File(file) => {
@@ -158,46 +159,29 @@ pub fn run(args: &FmuSimulateArgs) -> Result<()> {
     let mut recorder = CliRecorder {
         csv: CsvRecorder::new(out),
     };
-    let driver = me_driver::DriverOptions {
-        method: args
-            .solver
-            .parse()
-            .map_err(|e: String| anyhow::anyhow!("--solver: {e}"))?,
-        relative_tolerance: args.relative_tolerance,
-        absolute_tolerance: args.absolute_tolerance,
-        ..me_driver::DriverOptions::default()
-    };
-    let isolation = args.isolation.decide(archive.model_description())?;
-    let result = match isolation {
+    let md = archive.model_description();
+    let result = match args.isolation.decide(md)? {
         None => {
             let fmu = crate::cache::open_fmu(&args.fmu)?;
-            let r = me_driver::simulate_plan(&fmu, &plan, options, driver, &mut recorder)
-                .map_err(anyhow::Error::from);
+            let r = fmu_worker::simulate_fmu(
+                Isolation::InProcess(&fmu),
+                &plan,
+                &driver,
+                &mut recorder,
+                call_logger,
+            );
             drop(fmu);
             r
         }
-        Some(iso) => {
+        Some(options) => {
             crate::cache::prepare_for_workers(&args.fmu)
                 .with_context(|| format!("opening {}", args.fmu.display()))?;
-            // The call log's writer, driven by the worker's trace lines.
-            let mut trace = options.call_logger.take();
-            let mut forward = |line: &str| {
-                if let Some(t) = trace.as_mut() {
-                    t(line)
-                }
+            let isolation = Isolation::Worker {
+                fmu: &args.fmu,
+                model_name: &md.model_name,
+                options: &options,
             };
-            let mut request = isolated_request(args);
-            request.drive = fmu_worker::Drive::new(Some(plan.interface), &driver);
-            fmu_worker::simulate_isolated(
-                &args.fmu,
-                &archive.model_description().model_name,
-                request,
-                &plan.columns,
-                &mut recorder,
-                Some(&mut forward),
-                &iso,
-            )
-            .map_err(anyhow::Error::from)
+            fmu_worker::simulate_fmu(isolation, &plan, &driver, &mut recorder, call_logger)
         }
     };
     // The call log is kept whether or not the run succeeded: it is how a
@@ -248,29 +232,9 @@ fn check_files(args: &FmuSimulateArgs) -> Result<()> {
     Ok(infile::check_outputs(&inputs, &outputs)?)
 }
 
-/// The run's options as an isolated worker takes them (it reads the input
-/// file itself).
-fn isolated_request(args: &FmuSimulateArgs) -> fmu_worker::protocol::SimulateRequest {
-    fmu_worker::protocol::SimulateRequest {
-        start_time: args.start,
-        stop_time: args.stop,
-        step_size: args.step,
-        output_interval: args.output_interval,
-        relative_tolerance: args.relative_tolerance,
-        start_values: args.set.iter().chain(&args.start_values).cloned().collect(),
-        constant_inputs: args.input.clone(),
-        input_file: args.input_file.clone(),
-        interpolate: args.interpolate,
-        output_variables: args.output.clone(),
-        timeout_s: args.timeout,
-        debug_logging: args.debug_logging.clone(),
-        instance_name: Some("tclrl".into()),
-        trace_calls: args.fmi_logging.is_some(),
-        drive: fmu_worker::Drive::default(),
-    }
-}
-
-fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
+/// The arguments as the run's spec and the Model Exchange integrator's
+/// options.
+fn spec(args: &FmuSimulateArgs) -> Result<(SimulationSpec, me_driver::DriverOptions)> {
     if let Some(a) = args.absolute_tolerance.filter(|a| !crate::positive(*a)) {
         bail!("--absolute-tolerance must be a positive number, got {a}");
     }
@@ -281,12 +245,7 @@ fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
                 anyhow::anyhow!("--timeout needs a number of seconds >= 0, not {s}")
             })?),
         };
-    let inputs = args
-        .input_file
-        .as_deref()
-        .map(InputTable::from_csv_path)
-        .transpose()?;
-    Ok(SimulationOptions {
+    let spec = SimulationSpec {
         interface: args.interface.map(crate::InterfaceArg::interface),
         start_time: args.start,
         stop_time: args.stop,
@@ -295,7 +254,7 @@ fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
         relative_tolerance: args.relative_tolerance,
         start_values: args.set.iter().chain(&args.start_values).cloned().collect(),
         constant_inputs: args.input.clone(),
-        inputs,
+        input_file: args.input_file.clone(),
         interpolation: if args.interpolate {
             Interpolation::Linear
         } else {
@@ -305,8 +264,14 @@ fn options(args: &FmuSimulateArgs) -> Result<SimulationOptions> {
         timeout,
         debug_logging: args.debug_logging.clone(),
         instance_name: Some("tclrl".into()),
-        ..SimulationOptions::default()
-    })
+    };
+    let driver = me_driver::DriverOptions {
+        method: args.solver.parse().context("--solver")?,
+        relative_tolerance: args.relative_tolerance,
+        absolute_tolerance: args.absolute_tolerance,
+        ..me_driver::DriverOptions::default()
+    };
+    Ok((spec, driver))
 }
 
 /// Refuses a run whose size looks like a mistake, saying how big it is.

@@ -1,15 +1,18 @@
-//! A fixed-step co-simulation in one call, modelled on fmpy's
-//! `simulate_fmu`: options in, results out, so the command line, the
-//! environments and a Python front end share one loop.
+//! A fixed-step simulation of an FMU, modelled on fmpy's `simulate_fmu`:
+//! a [`SimulationSpec`] (data: times, values, inputs, outputs, logging) in,
+//! rows out, over any [`Stepper`], so every interface and every front end
+//! shares one loop. Opening the FMU and choosing the stepper (a
+//! Co-Simulation instance, a Model Exchange driver, in process or in a
+//! worker) is the caller's: the `fmu-worker` crate's `simulate_fmu` does
+//! both.
 //!
-//! * [`simulate`] returns every recorded row ([`SimulationResult`]);
-//!   [`simulate_streaming`] hands each row to a [`Recorder`] as soon as it
-//!   is read (memory independent of the run's length; [`CsvRecorder`]
-//!   writes CSV).
 //! * The run is planned from the model description first
 //!   ([`SimulationPlan::new`]: time grid, columns, values and their phases
-//!   checked, nothing loaded), so a typo fails before the FMU runs and a
-//!   caller can judge the run's size.
+//!   checked, the input file read, nothing loaded), so a typo fails before
+//!   the FMU runs and a caller can judge the run's size.
+//! * [`run`] drives a stepper through the plan, handing each row to a
+//!   [`Recorder`] as soon as it is read (memory independent of the run's
+//!   length; [`CsvRecorder`] writes CSV, [`Collect`] keeps every row).
 //! * Communication points are `start + i * step` (never a running sum); an
 //!   FMU with `canHandleVariableCommunicationStepSize = false` gets exactly
 //!   `step` every time, and a stop time that would need another step is
@@ -28,29 +31,30 @@ mod csv;
 mod plan;
 mod run;
 
-use std::path::Path;
+use std::path::PathBuf;
 use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
 
 pub use self::csv::CsvRecorder;
 pub use plan::{declared_interfaces, default_interface, OutputColumn, SimulationPlan, TimeGrid};
 
 use crate::error::Fmi2Error;
 use crate::ffi::Interface;
-use crate::fmu::Fmu;
-use crate::input::{InputError, InputTable, Interpolation};
-use crate::logging::{CallLogger, MessageHandler};
-use crate::model_description::{Causality, Variability, VariableType};
+use crate::input::{InputError, Interpolation};
+use crate::model_description::{Causality, ModelDescription, Variability, VariableType};
 use crate::stepper::Stepper;
 use crate::value::{Value, ValueError};
 
-/// What to simulate and how (every field optional; see
-/// [`SimulationPlan::new`] for the defaults).
-#[derive(Default)]
-pub struct SimulationOptions {
+/// What to simulate and how, as data (every field optional; see
+/// [`SimulationPlan::new`] for the defaults). Serialisable: an isolated
+/// run's worker gets it as it is.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimulationSpec {
     /// The interface to drive (default: Co-Simulation when the FMU has
-    /// it, else Model Exchange; see [`crate::default_interface`]). fmi2's
-    /// own loop drives Co-Simulation only; Model Exchange runs through a
-    /// driver with an integrator ([`simulate_stepper`]).
+    /// it, else Model Exchange; see [`crate::default_interface`]). A Model
+    /// Exchange run needs a stepper with an integrator ([`run`] on the
+    /// `me-driver` crate's driver).
     pub interface: Option<Interface>,
     /// First communication point (default: `DefaultExperiment/@startTime`, else 0).
     pub start_time: Option<f64>,
@@ -71,9 +75,10 @@ pub struct SimulationOptions {
     /// Inputs held at one value, set in initialisation mode.
     pub constant_inputs: Vec<(String, String)>,
     /// Time-varying inputs (inputs and tunable parameters), set before
-    /// each step.
-    pub inputs: Option<InputTable>,
-    /// How `inputs` apply between rows (continuous Real inputs only; the
+    /// each step: a CSV file read by [`crate::InputTable::from_csv_path`] when the
+    /// run is planned.
+    pub input_file: Option<PathBuf>,
+    /// How the inputs apply between rows (continuous Real inputs only; the
     /// others are always held).
     pub interpolation: Interpolation,
     /// The variables to record, in this order (default: every output).
@@ -83,37 +88,11 @@ pub struct SimulationOptions {
     /// `None`: FMU logging off. `Some(categories)`: `loggingOn` and
     /// `fmi2SetDebugLogging(true, categories)` (empty: all categories).
     pub debug_logging: Option<Vec<String>>,
-    /// Every FMI call, with arguments and status.
-    pub call_logger: Option<CallLogger>,
-    /// Every message the FMU logs.
-    pub message_handler: Option<MessageHandler>,
     /// `fmi2Instantiate`'s instance name (default `"instance"`).
     pub instance_name: Option<String>,
 }
 
-impl std::fmt::Debug for SimulationOptions {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimulationOptions")
-            .field("interface", &self.interface)
-            .field("start_time", &self.start_time)
-            .field("stop_time", &self.stop_time)
-            .field("step_size", &self.step_size)
-            .field("output_interval", &self.output_interval)
-            .field("relative_tolerance", &self.relative_tolerance)
-            .field("start_values", &self.start_values)
-            .field("constant_inputs", &self.constant_inputs)
-            .field("inputs", &self.inputs.as_ref().map(|t| t.names().to_vec()))
-            .field("interpolation", &self.interpolation)
-            .field("output_variables", &self.output_variables)
-            .field("timeout", &self.timeout)
-            .field("debug_logging", &self.debug_logging)
-            .field("call_logger", &self.call_logger.is_some())
-            .field("message_handler", &self.message_handler.is_some())
-            .finish()
-    }
-}
-
-/// Receives the rows of a run as they are read ([`simulate_streaming`]).
+/// Receives the rows of a run as they are read ([`run`]).
 pub trait Recorder {
     /// Called once before the first row with the recorded columns (the
     /// time is not among them).
@@ -174,7 +153,7 @@ pub struct SimulationSummary {
     pub non_finite: Vec<NonFinite>,
 }
 
-/// Every row of a run ([`simulate`]).
+/// Every row of a run ([`Collect`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimulationResult {
     /// The recorded columns (time excluded).
@@ -196,12 +175,24 @@ impl SimulationResult {
     }
 }
 
-/// Keeps every row in memory (the recorder of [`simulate`]).
+/// Keeps every row in memory ([`Collect::into_result`]).
 #[derive(Debug, Default)]
-struct Collect {
+pub struct Collect {
     columns: Vec<OutputColumn>,
     time: Vec<f64>,
     rows: Vec<Vec<Value>>,
+}
+
+impl Collect {
+    /// The rows kept, with the run's summary.
+    pub fn into_result(self, summary: SimulationSummary) -> SimulationResult {
+        SimulationResult {
+            columns: self.columns,
+            time: self.time,
+            rows: self.rows,
+            summary,
+        }
+    }
 }
 
 impl Recorder for Collect {
@@ -334,68 +325,24 @@ pub enum SimulationError {
     Recorder(#[source] RecorderError),
 }
 
-/// Runs `options` on an opened FMU, keeping every row.
-pub fn simulate(
-    fmu: &Fmu,
-    options: SimulationOptions,
-) -> Result<SimulationResult, SimulationError> {
-    let mut collect = Collect::default();
-    let summary = simulate_streaming(fmu, options, &mut collect)?;
-    Ok(SimulationResult {
-        columns: collect.columns,
-        time: collect.time,
-        rows: collect.rows,
-        summary,
-    })
-}
-
-/// Opens the FMU at `path` and runs `options` (fmpy's `simulate_fmu`).
-pub fn simulate_fmu(
-    path: impl AsRef<Path>,
-    options: SimulationOptions,
-) -> Result<SimulationResult, SimulationError> {
-    let fmu = Fmu::open(path)?;
-    simulate(&fmu, options)
-}
-
-/// Runs `options`, handing each row to `recorder` as soon as it is read.
-pub fn simulate_streaming(
-    fmu: &Fmu,
-    options: SimulationOptions,
-    recorder: &mut dyn Recorder,
-) -> Result<SimulationSummary, SimulationError> {
-    let plan = SimulationPlan::new(fmu.model_description(), &options)?;
-    run::run(fmu, &plan, options, recorder)
-}
-
-/// Runs a plan on an instance the caller made (any [`Stepper`]: a
-/// co-simulation instance, or a Model Exchange driver), with the call
-/// logger, message handler and instance name already given to it (those
-/// fields of `options` are not used here; `debug_logging` still selects
-/// the categories for `fmi2SetDebugLogging`). The caller checked the log
-/// categories ([`check_log_categories`]).
-pub fn simulate_stepper<S: Stepper + ?Sized>(
+/// Runs the plan on an instance the caller made (any [`Stepper`]: a
+/// co-simulation instance, or a Model Exchange driver) from
+/// [`SimulationPlan::instance_options`], after checking its log
+/// categories ([`check_log_categories`]): set up, initialise, then record,
+/// apply inputs and step at each communication point.
+pub fn run<S: Stepper + ?Sized>(
     stepper: &mut S,
     plan: &SimulationPlan,
-    options: SimulationOptions,
     recorder: &mut dyn Recorder,
 ) -> Result<SimulationSummary, SimulationError> {
-    run::run_on(stepper, plan, options, recorder)
+    run::run_on(stepper, plan, recorder)
 }
 
-/// Refuses `--debug-logging` categories the FMU does not declare (when it
+/// Refuses debug-logging categories the FMU does not declare (when it
 /// declares any).
-pub fn check_log_categories(fmu: &Fmu, options: &SimulationOptions) -> Result<(), SimulationError> {
-    run::check_log_categories(fmu, options)
-}
-
-/// Runs an already made plan (from the same options): lets a caller look
-/// at the plan (its size, say) before running it.
-pub fn simulate_plan(
-    fmu: &Fmu,
+pub fn check_log_categories(
+    md: &ModelDescription,
     plan: &SimulationPlan,
-    options: SimulationOptions,
-    recorder: &mut dyn Recorder,
-) -> Result<SimulationSummary, SimulationError> {
-    run::run(fmu, plan, options, recorder)
+) -> Result<(), SimulationError> {
+    run::check_log_categories(md, plan.spec())
 }

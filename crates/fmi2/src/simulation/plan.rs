@@ -4,12 +4,14 @@
 
 use std::collections::HashMap;
 
-use super::{SimulationError, SimulationOptions};
+use super::{SimulationError, SimulationSpec};
 use crate::error::Fmi2Error;
 use crate::ffi::Interface;
 use crate::fmu::suggest;
+use crate::fmu::InstanceOptions;
 use crate::input::{InputTable, Interpolation};
 use crate::instance::settable_phases;
+use crate::logging::{CallLogger, MessageHandler};
 use crate::model_description::{
     Causality, ModelDescription, ScalarVariable, Variability, VariableType,
 };
@@ -106,8 +108,8 @@ impl InputColumn {
     }
 }
 
-/// A resolved run: what [`super::simulate_streaming`] will do, known before
-/// the FMU is instantiated ([`SimulationPlan::new`] never loads anything).
+/// A resolved run: what [`super::run`] will do, known before the FMU is
+/// instantiated ([`SimulationPlan::new`] never loads the FMU's code).
 #[derive(Debug, Clone)]
 pub struct SimulationPlan {
     /// The interface the run drives.
@@ -123,18 +125,36 @@ pub struct SimulationPlan {
     pub(crate) start_values: Vec<Assignment>,
     pub(crate) constant_inputs: Vec<Assignment>,
     pub(crate) inputs: Option<(InputTable, Vec<InputColumn>)>,
+    /// What the plan was made from.
+    spec: SimulationSpec,
 }
 
 impl SimulationPlan {
-    /// Resolves `options` against the model description: defaults from
-    /// `DefaultExperiment` (as fmpy: start 0, stop start + 1, the step from
-    /// `stepSize` doubled until at most 1000 steps, else a round interval
-    /// giving 500 to 1000 steps), then every name, value and time checked.
+    /// Resolves `spec` against the model description: its input file read
+    /// first, then defaults from `DefaultExperiment` (as fmpy: start 0,
+    /// stop start + 1, the step from `stepSize` doubled until at most 1000
+    /// steps, else a round interval giving 500 to 1000 steps), then every
+    /// name, value and time checked.
     pub fn new(
         md: &ModelDescription,
-        options: &SimulationOptions,
+        spec: &SimulationSpec,
     ) -> Result<SimulationPlan, SimulationError> {
-        let interface = match options.interface {
+        let inputs = spec
+            .input_file
+            .as_deref()
+            .map(InputTable::from_csv_path)
+            .transpose()?;
+        Self::with_inputs(md, spec, inputs)
+    }
+
+    /// [`Self::new`] with the input table given (built in memory, say)
+    /// instead of read from `spec.input_file`, which is not read.
+    pub fn with_inputs(
+        md: &ModelDescription,
+        spec: &SimulationSpec,
+        inputs: Option<InputTable>,
+    ) -> Result<SimulationPlan, SimulationError> {
+        let interface = match spec.interface {
             Some(i) => {
                 let declared = match i {
                     Interface::CoSimulation => md.co_simulation.is_some(),
@@ -150,8 +170,8 @@ impl SimulationPlan {
             }
             None => default_interface(md).ok_or(SimulationError::Fmi(Fmi2Error::NoInterface))?,
         };
-        let grid = time_grid(md, options, interface)?;
-        let record_every = record_every(&grid, options.output_interval)?;
+        let grid = time_grid(md, spec, interface)?;
+        let record_every = record_every(&grid, spec.output_interval)?;
         let index: HashMap<&str, &ScalarVariable> = md
             .model_variables
             .iter()
@@ -166,7 +186,7 @@ impl SimulationPlan {
             })
         };
 
-        let columns = output_columns(md, options, &lookup)?;
+        let columns = output_columns(md, spec, &lookup)?;
 
         // Every variable is given a value by at most one source.
         let mut assigned: HashMap<String, &'static str> = HashMap::new();
@@ -182,7 +202,7 @@ impl SimulationPlan {
         };
 
         let mut start_values = Vec::new();
-        for (name, text) in &options.start_values {
+        for (name, text) in &spec.start_values {
             let v = lookup(name)?;
             claim(name, "a start value")?;
             let mask = settable_phases(v);
@@ -201,7 +221,7 @@ impl SimulationPlan {
         }
 
         let mut constant_inputs = Vec::new();
-        for (name, text) in &options.constant_inputs {
+        for (name, text) in &spec.constant_inputs {
             let v = lookup(name)?;
             claim(name, "a constant input")?;
             if settable_phases(v) & IN_INITIALIZATION == 0 {
@@ -218,7 +238,7 @@ impl SimulationPlan {
             });
         }
 
-        let inputs = match &options.inputs {
+        let inputs = match inputs {
             None => None,
             Some(table) => {
                 let mut bound = Vec::with_capacity(table.names().len());
@@ -248,23 +268,23 @@ impl SimulationPlan {
                         column,
                         variable: v.clone(),
                         interpolation: if continuous {
-                            options.interpolation
+                            spec.interpolation
                         } else {
                             Interpolation::Hold
                         },
                     });
                 }
-                check_cells(table, &bound, md)?;
-                Some((table.clone(), bound))
+                check_cells(&table, &bound, md)?;
+                Some((table, bound))
             }
         };
 
-        let tolerance = options.relative_tolerance.or_else(|| {
+        let tolerance = spec.relative_tolerance.or_else(|| {
             md.default_experiment
                 .and_then(|d| d.tolerance)
                 .filter(|t| t.is_finite() && *t > 0.0)
         });
-        if let Some(t) = options.relative_tolerance {
+        if let Some(t) = spec.relative_tolerance {
             if !(t.is_finite() && t > 0.0) {
                 return Err(SimulationError::InvalidOptions(format!(
                     "the relative tolerance must be a positive number, not {t}"
@@ -281,7 +301,33 @@ impl SimulationPlan {
             start_values,
             constant_inputs,
             inputs,
+            spec: spec.clone(),
         })
+    }
+
+    /// The spec the plan was made from.
+    pub fn spec(&self) -> &SimulationSpec {
+        &self.spec
+    }
+
+    /// `fmi2Instantiate`'s instance name.
+    pub fn instance_name(&self) -> &str {
+        self.spec.instance_name.as_deref().unwrap_or("instance")
+    }
+
+    /// How to instantiate the FMU for this run (logging on when debug
+    /// logging is asked for), with these observers.
+    pub fn instance_options(
+        &self,
+        call_logger: Option<CallLogger>,
+        message_handler: Option<MessageHandler>,
+    ) -> InstanceOptions {
+        InstanceOptions {
+            visible: false,
+            logging_on: self.spec.debug_logging.is_some(),
+            call_logger,
+            message_handler,
+        }
     }
 
     /// Rows a complete run records (the start row included).
@@ -335,7 +381,7 @@ fn not_settable(v: &ScalarVariable, what: &'static str, when: &'static str) -> S
 
 fn output_columns<'a>(
     md: &'a ModelDescription,
-    options: &SimulationOptions,
+    options: &SimulationSpec,
     lookup: &dyn Fn(&str) -> Result<&'a ScalarVariable, SimulationError>,
 ) -> Result<Vec<OutputColumn>, SimulationError> {
     let chosen: Vec<&ScalarVariable> = if options.output_variables.is_empty() {
@@ -409,7 +455,7 @@ pub fn default_interface(md: &ModelDescription) -> Option<Interface> {
 
 fn time_grid(
     md: &ModelDescription,
-    o: &SimulationOptions,
+    o: &SimulationSpec,
     interface: Interface,
 ) -> Result<TimeGrid, SimulationError> {
     let de = md.default_experiment.unwrap_or_default();
@@ -537,10 +583,7 @@ mod tests {
         .unwrap()
     }
 
-    fn plan(
-        md: &ModelDescription,
-        o: SimulationOptions,
-    ) -> Result<SimulationPlan, SimulationError> {
+    fn plan(md: &ModelDescription, o: SimulationSpec) -> Result<SimulationPlan, SimulationError> {
         SimulationPlan::new(md, &o)
     }
 
@@ -549,7 +592,7 @@ mod tests {
         let m = md("", true);
         let p = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 start_time: Some(0.0),
                 stop_time: Some(1000.0),
                 step_size: Some(0.1),
@@ -574,7 +617,7 @@ mod tests {
         let m = md("", true);
         let p = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 stop_time: Some(1.05),
                 step_size: Some(0.1),
                 ..Default::default()
@@ -591,7 +634,7 @@ mod tests {
         let m = md("", false);
         let err = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 stop_time: Some(1.05),
                 step_size: Some(0.1),
                 ..Default::default()
@@ -606,7 +649,7 @@ mod tests {
         assert!(text.contains("1 or 1.1"), "{text}");
         let ok = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 stop_time: Some(1.0),
                 step_size: Some(0.1),
                 ..Default::default()
@@ -623,12 +666,12 @@ mod tests {
             r#"<DefaultExperiment startTime="1" stopTime="3" stepSize="0.001"/>"#,
             true,
         );
-        let p = plan(&m, SimulationOptions::default()).unwrap();
+        let p = plan(&m, SimulationSpec::default()).unwrap();
         assert_eq!((p.grid.start, p.grid.stop), (1.0, 3.0));
         // 0.001 doubled until at most 1000 steps: 0.002.
         assert_eq!(p.grid.step, 0.002);
         let m = md("", true);
-        let p = plan(&m, SimulationOptions::default()).unwrap();
+        let p = plan(&m, SimulationSpec::default()).unwrap();
         assert_eq!((p.grid.start, p.grid.stop, p.grid.step), (0.0, 1.0, 0.002));
         assert_eq!(auto_interval(200.0), 0.4);
         assert_eq!(auto_interval(10.0), 0.02);
@@ -639,7 +682,7 @@ mod tests {
         let m = md("", true);
         let p = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 stop_time: Some(1.2),
                 step_size: Some(0.1),
                 output_interval: Some(0.5),
@@ -651,7 +694,7 @@ mod tests {
         assert_eq!(p.n_rows(), 4); // 0, 0.5, 1.0, 1.2
         let bad = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 step_size: Some(0.1),
                 output_interval: Some(0.25),
                 ..Default::default()
@@ -676,13 +719,7 @@ mod tests {
         .unwrap();
         let with_table = |text: &str| {
             let table = InputTable::from_csv_reader(text.as_bytes(), "in.csv").unwrap();
-            plan(
-                &m,
-                SimulationOptions {
-                    inputs: Some(table),
-                    ..Default::default()
-                },
-            )
+            SimulationPlan::with_inputs(&m, &SimulationSpec::default(), Some(table))
         };
         with_table("time,mode,b\n0,1,0\n1,2,1\n").unwrap();
         let chain = |e: SimulationError| {
@@ -701,7 +738,7 @@ mod tests {
         );
         let nan = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 start_values: vec![("mode".into(), "7".into())],
                 ..Default::default()
             },
@@ -712,8 +749,8 @@ mod tests {
     #[test]
     fn names_values_and_phases_are_checked_before_anything_runs() {
         let m = md("", true);
-        let o = |f: fn(&mut SimulationOptions)| {
-            let mut o = SimulationOptions::default();
+        let o = |f: fn(&mut SimulationSpec)| {
+            let mut o = SimulationSpec::default();
             f(&mut o);
             plan(&m, o).map(|_| ()).unwrap_err().to_string()
         };
@@ -743,7 +780,7 @@ mod tests {
         assert!(o(|o| o.step_size = Some(0.0)).contains("positive"));
         let p = plan(
             &m,
-            SimulationOptions {
+            SimulationSpec {
                 start_values: vec![("p".into(), "2".into()), ("u".into(), "3".into())],
                 ..Default::default()
             },

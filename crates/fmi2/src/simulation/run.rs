@@ -1,17 +1,16 @@
-//! The simulation loop: instantiate, set up, initialise, then for each
-//! communication point apply the inputs, step, and record.
+//! The simulation loop on an instantiated stepper: set up, initialise,
+//! then for each communication point apply the inputs, step, and record.
 
 use std::time::Instant;
 
 use super::plan::{Assignment, InputColumn, SimulationPlan};
 use super::{
-    NonFinite, Recorder, SimulationEnd, SimulationError, SimulationOptions, SimulationSummary,
+    NonFinite, Recorder, SimulationEnd, SimulationError, SimulationSpec, SimulationSummary,
 };
-use crate::ffi::Interface;
-use crate::fmu::{suggest, Fmu, InstanceOptions};
+use crate::fmu::suggest;
 use crate::input::InputTable;
 use crate::instance::StepOutcome;
-use crate::model_description::VariableType;
+use crate::model_description::{ModelDescription, VariableType};
 use crate::stepper::Stepper;
 use crate::value::Value;
 
@@ -177,41 +176,13 @@ fn set_all<'a, S: Stepper + ?Sized>(
     Ok(())
 }
 
-/// Instantiates a co-simulation instance and runs the plan on it.
-pub(super) fn run(
-    fmu: &Fmu,
-    plan: &SimulationPlan,
-    mut options: SimulationOptions,
-    recorder: &mut dyn Recorder,
-) -> Result<SimulationSummary, SimulationError> {
-    if plan.interface != Interface::CoSimulation {
-        return Err(SimulationError::InvalidOptions(format!(
-            "fmi2's simulation loop drives Co-Simulation instances; the {} interface needs an \
-             integrator (crate me-driver: me_driver::simulate_streaming)",
-            plan.interface
-        )));
-    }
-    check_log_categories(fmu, &options)?;
-    let mut inst = fmu.instantiate_with(
-        options.instance_name.as_deref().unwrap_or("instance"),
-        InstanceOptions {
-            visible: false,
-            logging_on: options.debug_logging.is_some(),
-            call_logger: options.call_logger.take(),
-            message_handler: options.message_handler.take(),
-        },
-    )?;
-    run_on(&mut inst, plan, options, recorder)
-}
-
 /// Debug-logging categories must be ones the FMU declares (when it
 /// declares any).
-pub(crate) fn check_log_categories(
-    fmu: &Fmu,
-    options: &SimulationOptions,
+pub(super) fn check_log_categories(
+    md: &ModelDescription,
+    spec: &SimulationSpec,
 ) -> Result<(), SimulationError> {
-    let md = fmu.model_description();
-    if let Some(categories) = &options.debug_logging {
+    if let Some(categories) = &spec.debug_logging {
         let declared: Vec<String> = md.log_categories.iter().map(|c| c.name.clone()).collect();
         if !declared.is_empty() {
             if let Some(unknown) = categories.iter().find(|c| !declared.contains(c)) {
@@ -232,19 +203,18 @@ pub(crate) fn check_log_categories(
 pub(super) fn run_on<S: Stepper + ?Sized>(
     inst: &mut S,
     plan: &SimulationPlan,
-    options: SimulationOptions,
     recorder: &mut dyn Recorder,
 ) -> Result<SimulationSummary, SimulationError> {
     let started = Instant::now();
-    let SimulationOptions {
+    let SimulationSpec {
         timeout,
         debug_logging,
         ..
-    } = options;
-    let inst = &mut *inst;
+    } = plan.spec();
+    let timeout = *timeout;
 
     // 1. Set up.
-    if let Some(categories) = &debug_logging {
+    if let Some(categories) = debug_logging {
         let categories: Vec<&str> = categories.iter().map(String::as_str).collect();
         inst.set_debug_logging(true, &categories)?;
     }

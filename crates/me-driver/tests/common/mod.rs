@@ -120,3 +120,25 @@ pub fn first_order_fmu() -> PathBuf {
         })
         .clone()
 }
+
+/// fmi2's simulation loop on a Model Exchange driver of the FMU at `fmu`
+/// (the table, if any, as its inputs), every row kept: what
+/// `fmu_worker::simulate_fmu` does in process.
+pub fn simulate(
+    fmu: impl AsRef<Path>,
+    spec: fmi2::SimulationSpec,
+    inputs: Option<fmi2::InputTable>,
+    driver: me_driver::DriverOptions,
+) -> Result<fmi2::SimulationResult, fmi2::SimulationError> {
+    let fmu = fmi2::Fmu::open(fmu)?;
+    let plan = fmi2::SimulationPlan::with_inputs(fmu.model_description(), &spec, inputs)?;
+    let mut driver = me_driver::ModelExchangeDriver::instantiate(
+        &fmu,
+        plan.instance_name(),
+        plan.instance_options(None, None),
+        driver,
+    )?;
+    let mut rows = fmi2::simulation::Collect::default();
+    let summary = fmi2::simulation::run(&mut driver, &plan, &mut rows)?;
+    Ok(rows.into_result(summary))
+}
