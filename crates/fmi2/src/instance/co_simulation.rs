@@ -69,7 +69,7 @@ impl CoSimulationInstance {
     ///
     /// A step size that is not > 0 (zero, negative or NaN) is refused before
     /// the call ([`Fmi2Error::InvalidStep`]): FMI 2.0 forbids it. (Times and
-    /// steps are otherwise the caller's; [`crate::simulate`] only makes
+    /// steps are otherwise the caller's; [`crate::simulation::run()`] only makes
     /// finite ones.)
     #[inline]
     pub fn step(&mut self, current_time: f64, step_size: f64) -> Result<StepOutcome, Fmi2Error> {

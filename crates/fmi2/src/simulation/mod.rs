@@ -10,7 +10,7 @@
 //!   ([`SimulationPlan::new`]: time grid, columns, values and their phases
 //!   checked, the input file read, nothing loaded), so a typo fails before
 //!   the FMU runs and a caller can judge the run's size.
-//! * [`run`] drives a stepper through the plan, handing each row to a
+//! * [`run()`] drives a stepper through the plan, handing each row to a
 //!   [`Recorder`] as soon as it is read (memory independent of the run's
 //!   length; [`CsvRecorder`] writes CSV, [`Collect`] keeps every row).
 //! * Communication points are `start + i * step` (never a running sum); an
@@ -53,7 +53,7 @@ use crate::value::{Value, ValueError};
 pub struct SimulationSpec {
     /// The interface to drive (default: Co-Simulation when the FMU has
     /// it, else Model Exchange; see [`crate::default_interface`]). A Model
-    /// Exchange run needs a stepper with an integrator ([`run`] on the
+    /// Exchange run needs a stepper with an integrator ([`run()`] on the
     /// `me-driver` crate's driver).
     pub interface: Option<Interface>,
     /// First communication point (default: `DefaultExperiment/@startTime`, else 0).
@@ -92,7 +92,7 @@ pub struct SimulationSpec {
     pub instance_name: Option<String>,
 }
 
-/// Receives the rows of a run as they are read ([`run`]).
+/// Receives the rows of a run as they are read ([`run()`]).
 pub trait Recorder {
     /// Called once before the first row with the recorded columns (the
     /// time is not among them).

@@ -108,7 +108,7 @@ impl InputColumn {
     }
 }
 
-/// A resolved run: what [`super::run`] will do, known before the FMU is
+/// A resolved run: what [`super::run()`] will do, known before the FMU is
 /// instantiated ([`SimulationPlan::new`] never loads the FMU's code).
 #[derive(Debug, Clone)]
 pub struct SimulationPlan {
