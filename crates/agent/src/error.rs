@@ -7,7 +7,7 @@ use simulator::SimError;
 pub enum AgentError {
     /// The simulator failed (unknown variable, bad value, solver failure,
     /// a NaN output, ...).
-    #[error("simulator: {0}")]
+    #[error("simulator")]
     Simulator(#[from] SimError),
     /// A reward, termination or metric expression computed NaN or an
     /// infinity: the run stops rather than learn from it or record it.
@@ -30,8 +30,8 @@ pub enum AgentError {
     /// A discretizer could not be built from the data it was given.
     #[error("discretizer: {0}")]
     Discretizer(String),
-    /// Reading or writing an output file failed.
-    #[error("{path}: {source}")]
+    /// Reading or writing an output file failed; the cause says how.
+    #[error("{path}")]
     Io {
         path: String,
         #[source]
@@ -71,5 +71,31 @@ impl AgentError {
             path: path.display().to_string(),
             message: message.to_string(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn denied() -> std::io::Error {
+        std::io::Error::new(std::io::ErrorKind::PermissionDenied, "permission denied")
+    }
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let errors = [
+            AgentError::Simulator(SimError::Simulation {
+                time: 1.0,
+                message: "permission denied".into(),
+                source: Some(Box::new(denied())),
+            }),
+            AgentError::io(std::path::Path::new("q.csv"), denied()),
+        ];
+        for e in &errors {
+            assert_eq!(error_text::repeated_cause(e), None);
+            assert!(error_text::chain(e).ends_with(": permission denied"), "{e}");
+        }
+        assert_eq!(error_text::chain(&errors[1]), "q.csv: permission denied");
     }
 }

@@ -84,7 +84,7 @@ fn main() -> std::process::ExitCode {
     match run(cli.command) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", error_chain(&e));
+            eprintln!("error: {}", error_text::chain(e.as_ref()));
             std::process::ExitCode::FAILURE
         }
     }
@@ -128,23 +128,6 @@ fn run(command: Command) -> Result<()> {
     }
 }
 
-/// The error and its causes, joined by ": ", leaving out a cause whose text
-/// its wrapper already shows (the libraries' messages include their cause,
-/// and also expose it as `source()` for programs that walk the chain).
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in e.chain() {
-        let part = cause.to_string();
-        if !text.contains(&part) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&part);
-        }
-    }
-    text
-}
-
 /// A finite, strictly positive number (false for NaN).
 pub(crate) fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
@@ -177,18 +160,4 @@ pub(crate) fn parse_assignment(s: &str) -> Result<(String, String), String> {
         return Err(format!("empty name in `{s}`"));
     }
     Ok((name.trim().to_string(), value.trim().to_string()))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn error_chain_leaves_out_causes_already_in_the_message() {
-        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
-        let e = anyhow::Error::new(io)
-            .context("reading x.csv: no such file")
-            .context("simulating");
-        assert_eq!(error_chain(&e), "simulating: reading x.csv: no such file");
-    }
 }

@@ -305,7 +305,7 @@ impl Model {
                 )
                 .map_err(|e| SimError::Simulation {
                     time: 0.0,
-                    message: e.to_string(),
+                    message: error_text::chain(&e),
                     source: Some(Box::new(e)),
                 })?,
             ),
@@ -410,25 +410,6 @@ pub fn resolve(spec: &EnvSpec, how: &Resolve) -> Result<Model, ModelError> {
     }
 }
 
-/// An error and its causes joined by ": ", leaving out a cause whose text
-/// is already shown (the libraries' messages often include their cause):
-/// how the CLI prints errors, and the text of the Python exceptions.
-pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = String::new();
-    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
-    while let Some(c) = cause {
-        let part = c.to_string();
-        if !text.contains(&part) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&part);
-        }
-        cause = c.source();
-    }
-    text
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -494,7 +475,7 @@ mod tests {
         let e = resolve(&spec("simulator = \"native-feeder\""), &h)
             .err()
             .unwrap();
-        let chain = error_chain(&e);
+        let chain = error_text::chain(&e);
         assert!(
             chain.starts_with("opening /nonexistent/Feeder.fmu: "),
             "{chain}"
@@ -504,21 +485,6 @@ mod tests {
         assert!(
             matches!(e, ModelError::NativeNeedsNativeFeeder { .. }),
             "{e}"
-        );
-    }
-
-    #[test]
-    fn error_chain_leaves_out_causes_already_in_the_message() {
-        #[derive(Debug, thiserror::Error)]
-        #[error("reading x.csv: no such file")]
-        struct Inner(#[source] std::io::Error);
-        #[derive(Debug, thiserror::Error)]
-        #[error("simulating")]
-        struct Outer(#[source] Inner);
-        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
-        assert_eq!(
-            error_chain(&Outer(Inner(io))),
-            "simulating: reading x.csv: no such file"
         );
     }
 }

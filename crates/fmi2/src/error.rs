@@ -169,7 +169,7 @@ pub(crate) fn byte_size(bytes: u64) -> String {
 #[non_exhaustive]
 pub enum Fmi2Error {
     /// Reading a file or creating the unpack directory failed.
-    #[error("I/O error on {path}: {source}")]
+    #[error("I/O error on {path}")]
     Io {
         /// The file or directory involved.
         path: PathBuf,
@@ -563,4 +563,30 @@ pub enum Fmi2Error {
         /// What the integrator reported.
         message: String,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let errors: [&(dyn std::error::Error + 'static); 2] = [
+            &Fmi2Error::Io {
+                path: PathBuf::from("m.fmu"),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::PermissionDenied,
+                    "permission denied",
+                ),
+            },
+            &crate::SimulationError::Recorder(Box::new(std::io::Error::new(
+                std::io::ErrorKind::PermissionDenied,
+                "permission denied",
+            ))),
+        ];
+        for e in errors {
+            assert_eq!(error_text::repeated_cause(e), None);
+            assert!(error_text::chain(e).ends_with(": permission denied"), "{e}");
+        }
+    }
 }

@@ -112,7 +112,7 @@ pub fn smoke_test_fmu(fmu: &Fmu, steps: u64, options: InstanceOptions) -> SmokeT
                 drop(inst);
                 result.err()
             }
-            Err(e) => Some(e.to_string()),
+            Err(e) => Some(error_text::chain(&e)),
         }
     } else {
         match fmu.instantiate_with("smoke_test", options) {
@@ -121,7 +121,7 @@ pub fn smoke_test_fmu(fmu: &Fmu, steps: u64, options: InstanceOptions) -> SmokeT
                 drop(inst); // fmi2FreeInstance, traced
                 result.err()
             }
-            Err(e) => Some(e.to_string()),
+            Err(e) => Some(error_text::chain(&e)),
         }
     };
     let calls = std::mem::take(&mut *calls.lock().unwrap_or_else(|p| p.into_inner()));
@@ -130,8 +130,8 @@ pub fn smoke_test_fmu(fmu: &Fmu, steps: u64, options: InstanceOptions) -> SmokeT
 
 fn life_cycle(fmu: &Fmu, inst: &mut CoSimulationInstance, steps: u64) -> Result<(), String> {
     let plan = SimulationPlan::new(fmu.model_description(), &SimulationOptions::default())
-        .map_err(|e| e.to_string())?;
-    cycle(inst, &plan, steps).map_err(|e| e.to_string())
+        .map_err(|e| error_text::chain(&e))?;
+    cycle(inst, &plan, steps).map_err(|e| error_text::chain(&e))
 }
 
 /// The Model Exchange life cycle: initialise, event iteration,
@@ -146,7 +146,7 @@ fn life_cycle_me(fmu: &Fmu, inst: &mut ModelExchangeInstance) -> Result<(), Stri
             ..SimulationOptions::default()
         },
     )
-    .map_err(|e| e.to_string())?;
+    .map_err(|e| error_text::chain(&e))?;
     let run = |inst: &mut ModelExchangeInstance| -> Result<(), Fmi2Error> {
         let nx = inst.number_of_continuous_states();
         let nz = inst.number_of_event_indicators();
@@ -176,7 +176,7 @@ fn life_cycle_me(fmu: &Fmu, inst: &mut ModelExchangeInstance) -> Result<(), Stri
         inst.exit_initialization_mode()?;
         inst.terminate()
     };
-    run(inst).map_err(|e| e.to_string())
+    run(inst).map_err(|e| error_text::chain(&e))
 }
 
 fn cycle(

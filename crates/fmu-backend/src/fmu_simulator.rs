@@ -67,7 +67,7 @@ pub struct FmuSimulator {
 fn fmi_err(time: f64, e: Fmi2Error) -> SimError {
     SimError::Simulation {
         time,
-        message: e.to_string(),
+        message: error_text::chain(&e),
         source: Some(Box::new(e)),
     }
 }

@@ -312,7 +312,7 @@ fn parse_event(message: &str) -> Option<SwitchEvent> {
 fn sim_error(time: f64, e: Fmi2Error) -> BackendError {
     BackendError::Simulation {
         time,
-        message: e.to_string(),
+        message: error_text::chain(&e),
     }
 }
 

@@ -175,7 +175,7 @@ pub use package::build_fmu;
 pub enum CodegenError {
     #[error("invalid model: {0}")]
     InvalidModel(String),
-    #[error("C compiler `{compiler}` not found or not runnable: {source}")]
+    #[error("C compiler `{compiler}` not found or not runnable")]
     CompilerNotFound {
         compiler: String,
         #[source]
@@ -183,13 +183,13 @@ pub enum CodegenError {
     },
     #[error("compiling the generated C code with `{compiler}` failed:\n{stderr}")]
     CompileFailed { compiler: String, stderr: String },
-    #[error("I/O error on {path}: {source}")]
+    #[error("I/O error on {path}")]
     Io {
         path: String,
         #[source]
         source: std::io::Error,
     },
-    #[error("writing the FMU archive failed: {0}")]
+    #[error("writing the FMU archive failed")]
     Zip(#[from] zip::result::ZipError),
     #[error(transparent)]
     Output(outfile::OutputError),
@@ -353,5 +353,28 @@ mod tests {
     fn guid_has_the_braced_8_4_4_4_12_form() {
         let g = format_guid(&[0xab; 32]);
         assert_eq!(g, "{abababab-abab-abab-abab-abababababab}");
+    }
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let errors = [
+            CodegenError::CompilerNotFound {
+                compiler: "cc".into(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::PermissionDenied,
+                    "permission denied",
+                ),
+            },
+            CodegenError::io(
+                Path::new("m.c"),
+                std::io::Error::new(std::io::ErrorKind::PermissionDenied, "permission denied"),
+            ),
+            CodegenError::Zip(zip::result::ZipError::FileNotFound),
+        ];
+        for e in &errors {
+            assert_eq!(error_text::repeated_cause(e), None);
+            let cause = std::error::Error::source(e).unwrap().to_string();
+            assert!(error_text::chain(e).ends_with(&cause), "{e}");
+        }
     }
 }

@@ -39,7 +39,7 @@ fn to_sim(time: f64, e: WorkerError) -> SimError {
             WorkerError::Died { time, .. } => *time,
             _ => time,
         },
-        message: e.to_string(),
+        message: error_text::chain(&e),
         source: Some(Box::new(e)),
     }
 }

@@ -201,7 +201,7 @@ fn serve_simulator(
         hooks,
     ) {
         Ok(s) => s,
-        Err(e) => return fail_open(sink, e.to_string()),
+        Err(e) => return fail_open(sink, error_text::chain(&e)),
     };
     {
         let mut s = lock(sink);
@@ -485,7 +485,7 @@ fn serve_simulation(
             rows: summary.rows,
             last_time: summary.last_time,
         },
-        Err(e) => Reply::SimulationFailed(e.to_string()),
+        Err(e) => Reply::SimulationFailed(error_text::chain(&e)),
     };
     let mut s = lock(sink);
     s.send(&reply).map_err(|e| e.to_string())?;

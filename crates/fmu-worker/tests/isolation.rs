@@ -49,7 +49,7 @@ fn run_until_failure(sim: &mut IsolatedSimulator) -> (WorkerError, String) {
             .and_then(|()| sim.step(0.5))
             .and_then(|_| sim.get(&[x], &mut out));
         if let Err(e) = r {
-            let text = e.to_string();
+            let text = error_text::chain(&e);
             let SimError::Simulation {
                 source: Some(s), ..
             } = e

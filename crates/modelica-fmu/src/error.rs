@@ -142,7 +142,7 @@ pub enum ExportError {
     #[error("{path}: the model identifier `{identifier}` is not a C identifier")]
     BadIdentifier { path: String, identifier: String },
 
-    #[error("FMU generation failed: {0}")]
+    #[error("FMU generation failed")]
     Codegen(#[from] fmu_codegen::CodegenError),
 }
 
@@ -167,5 +167,18 @@ mod tests {
         assert_eq!(plain_text("\u{1b}]8;;x\u{7}y"), "y");
         assert_eq!(plain_text("line 1\n  line 2 [ok]"), "line 1\n  line 2 [ok]");
         assert_eq!(plain_text("cut \u{1b}["), "cut ");
+    }
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let e = ExportError::Codegen(fmu_codegen::CodegenError::CompilerNotFound {
+            compiler: "cc".into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory"),
+        });
+        assert_eq!(error_text::repeated_cause(&e), None);
+        assert_eq!(
+            error_text::chain(&e),
+            "FMU generation failed: C compiler `cc` not found or not runnable: no such file or directory"
+        );
     }
 }

@@ -56,7 +56,7 @@ pub enum OutputError {
     #[error("{}: is read-only (mode {mode:04o}); not replaced: make it writable (chmod u+w) or remove it first", path.display())]
     ReadOnly { path: PathBuf, mode: u32 },
     /// The file system refused.
-    #[error("writing {}: {source}", path.display())]
+    #[error("writing {}", path.display())]
     Io {
         path: PathBuf,
         #[source]
@@ -583,5 +583,15 @@ mod tests {
             .unwrap()
             .file_type()
             .is_fifo());
+    }
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let e = OutputError::io(
+            Path::new("out.csv"),
+            std::io::Error::new(std::io::ErrorKind::PermissionDenied, "permission denied"),
+        );
+        assert_eq!(error_text::repeated_cause(&e), None);
+        assert_eq!(error_text::chain(&e), "writing out.csv: permission denied");
     }
 }

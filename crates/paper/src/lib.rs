@@ -65,7 +65,7 @@ pub struct ReproduceOptions {
 #[derive(Debug, thiserror::Error)]
 pub enum PaperError {
     /// An experiment failed; names the experiment's directory.
-    #[error("experiment {experiment}: {source}")]
+    #[error("experiment {experiment}")]
     Experiment {
         experiment: String,
         #[source]
@@ -163,4 +163,22 @@ pub fn reproduce(
     progress: &dyn agent::Progress,
 ) -> Result<ReproduceSummary, PaperError> {
     run::reproduce(opts, factory, progress)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let e = PaperError::Experiment {
+            experiment: "table1".into(),
+            source: agent::AgentError::Simulator(simulator::SimError::Other("no FMU".into())),
+        };
+        assert_eq!(error_text::repeated_cause(&e), None);
+        assert_eq!(
+            error_text::chain(&e),
+            "experiment table1: simulator: no FMU"
+        );
+    }
 }

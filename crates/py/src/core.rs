@@ -183,7 +183,7 @@ impl StepError {
                 Kind::Config,
                 format!("action {action} out of range (0..{n})"),
             ),
-            StepError::Agent(e) => (kind_of(e), env_model::error_chain(e)),
+            StepError::Agent(e) => (kind_of(e), error_text::chain(e)),
         }
     }
 

@@ -1,5 +1,5 @@
 //! Rust errors as Python exceptions, with the CLI's messages (the error and
-//! its causes joined by ": ", see [`env_model::error_chain`]), and panics
+//! its causes joined by ": ", see [`error_text::chain`]), and panics
 //! caught before they reach Python.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -46,7 +46,7 @@ pub fn config_error(message: impl Into<String>) -> PyErr {
 }
 
 pub fn model_error(e: &env_model::ModelError) -> PyErr {
-    ModelError::new_err(env_model::error_chain(e))
+    ModelError::new_err(error_text::chain(e))
 }
 
 /// Which exception class an error becomes.
@@ -83,7 +83,7 @@ pub fn raise(kind: Kind, text: String) -> PyErr {
 }
 
 pub fn agent_error(e: &AgentError) -> PyErr {
-    raise(kind_of(e), env_model::error_chain(e))
+    raise(kind_of(e), error_text::chain(e))
 }
 
 /// Run `f`, turning a panic into a [`TclrlError`] (a bug in tclrl; the

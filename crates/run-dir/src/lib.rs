@@ -255,7 +255,8 @@ pub enum RunDirError {
     NotOurs { path: PathBuf, kind: &'static str },
     #[error("{}: is not inside the run directory {}", path.display(), dir.display())]
     Outside { path: PathBuf, dir: PathBuf },
-    #[error("{}: {source}", path.display())]
+    /// Reading or writing `path` failed; the cause says how.
+    #[error("{}", path.display())]
     Io {
         path: PathBuf,
         #[source]
@@ -1179,5 +1180,15 @@ mod tests {
             "{diff:?}"
         );
         assert!(fp(1).differences(&fp(1)).is_empty());
+    }
+
+    #[test]
+    fn no_error_repeats_its_cause() {
+        let e = io_err(Path::new("run/x.json"))(std::io::Error::new(
+            std::io::ErrorKind::PermissionDenied,
+            "permission denied",
+        ));
+        assert_eq!(error_text::repeated_cause(&e), None);
+        assert_eq!(error_text::chain(&e), "run/x.json: permission denied");
     }
 }

@@ -226,7 +226,11 @@ pub enum SimError {
         operation: &'static str,
         reason: String,
     },
-    #[error("simulation failed at t = {time}: {message}")]
+    /// The model failed while running. Shown with `message` when nothing
+    /// else says why; with a `source`, the source says why and `message`
+    /// holds its chain as text (`error_text::chain`), which is what
+    /// crosses a process boundary.
+    #[error("simulation failed at t = {time}{}", unless_sourced(message, source.is_some()))]
     Simulation {
         time: f64,
         message: String,
@@ -235,6 +239,15 @@ pub enum SimError {
     },
     #[error("{0}")]
     Other(String),
+}
+
+/// `": message"`, or nothing when a source gives the reason.
+fn unless_sourced(message: &str, sourced: bool) -> String {
+    if sourced {
+        String::new()
+    } else {
+        format!(": {message}")
+    }
 }
 
 /// A model driven by named variables (see the crate docs for the life cycle).
@@ -404,5 +417,31 @@ mod tests {
         assert!(tunable.settable_during_run());
         let out = v(Causality::Output, Variability::Continuous);
         assert!(!out.settable_before_init() && !out.settable_during_run());
+    }
+
+    #[test]
+    fn a_simulation_failure_with_a_cause_leaves_the_why_to_it() {
+        let e = SimError::Simulation {
+            time: 2.0,
+            message: "permission denied".into(),
+            source: Some(Box::new(std::io::Error::new(
+                std::io::ErrorKind::PermissionDenied,
+                "permission denied",
+            ))),
+        };
+        assert_eq!(error_text::repeated_cause(&e), None);
+        assert_eq!(
+            error_text::chain(&e),
+            "simulation failed at t = 2: permission denied"
+        );
+        let e = SimError::Simulation {
+            time: 2.0,
+            message: "fmi2DoStep failed".into(),
+            source: None,
+        };
+        assert_eq!(
+            e.to_string(),
+            "simulation failed at t = 2: fmi2DoStep failed"
+        );
     }
 }

@@ -81,9 +81,23 @@ impl ModelFacts {
 }
 
 fn make_worker(factory: &SimulatorFactory, spec: &EnvSpec) -> Result<Worker, AgentError> {
-    let sim =
-        factory().map_err(|e| SimError::Other(format!("could not create the simulator: {e}")))?;
+    let sim = factory().map_err(|e| {
+        SimError::Other(format!(
+            "could not create the simulator: {}",
+            error_text::chain(&e)
+        ))
+    })?;
     Env::from_spec(sim, spec)
+}
+
+/// A worker that could not be made, for each task it would have run (the
+/// error itself stays with the thread that made it).
+fn worker_failed(e: &AgentError) -> AgentError {
+    let text = match e {
+        AgentError::Simulator(s) => error_text::chain(s),
+        other => error_text::chain(other),
+    };
+    AgentError::Simulator(SimError::Other(text))
 }
 
 /// The workers of one experiment. With one thread every task runs on the
@@ -185,7 +199,7 @@ impl<'a> Workers<'a> {
                     || make_worker(self.factory, &self.spec),
                     |w, i| match w {
                         Ok(w) => f(w, i),
-                        Err(e) => Err(AgentError::Simulator(SimError::Other(e.to_string()))),
+                        Err(e) => Err(worker_failed(e)),
                     },
                 )
                 .collect()

@@ -242,7 +242,7 @@ fn a_run_that_fails_keeps_its_finished_episodes_and_resumes_bit_identically() {
             ..ctx(Some(dir.path()), 1, false)
         };
         let e = run_train(&cfg, &c).unwrap_err();
-        assert!(e.to_string().contains("failed on purpose"), "{e}");
+        assert!(error_text::chain(&e).contains("failed on purpose"), "{e}");
         assert!(!dir.path().join("episodes.csv").exists());
         let notes = Notes::default();
         let c = RunContext {
@@ -498,5 +498,5 @@ fn backend_factory_failure_is_reported() {
         ..ctx(None, 1, false)
     };
     let e = run_baseline(&BaselineConfig::default(), &c).unwrap_err();
-    assert!(e.to_string().contains("no FMU"), "{e}");
+    assert!(error_text::chain(&e).contains("no FMU"), "{e}");
 }

@@ -75,7 +75,7 @@ fn smoke_test(fmu: &Path, steps: u64, isolation: &IsolationArgs) -> Result<Optio
                 Err(e @ fmu_worker::WorkerError::Simulation(_)) => {
                     Err(e).with_context(|| format!("loading {}", fmu.display()))
                 }
-                Err(e) => Ok(Some(e.to_string())),
+                Err(e) => Ok(Some(error_text::chain(&e))),
             }
         }
     }

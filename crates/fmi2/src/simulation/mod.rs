@@ -330,7 +330,7 @@ pub enum SimulationError {
         time: f64,
     },
     /// The recorder failed (e.g. writing the output file).
-    #[error("recording the results: {0}")]
+    #[error("recording the results")]
     Recorder(#[source] RecorderError),
 }
 
