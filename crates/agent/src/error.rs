@@ -24,9 +24,59 @@ pub enum AgentError {
         /// The values of the variables it read (`x = 1, y = 0`).
         reads: String,
     },
-    /// A configuration value is out of range or inconsistent.
+    /// A setting of the environment file or of an experiment is wrong:
+    /// `key` names it (`time.step`, `observation \`x\``, `sweep`), `reason`
+    /// says what is wrong with it.
+    #[error("invalid configuration: {key}: {reason}")]
+    Setting { key: String, reason: String },
+    /// A number outside the values it can take.
+    #[error(
+        "invalid configuration: {key} must be {allowed}{}",
+        got.as_ref().map(|g| format!(", got {g}")).unwrap_or_default()
+    )]
+    OutOfRange {
+        key: String,
+        /// What it can be: `>= 1`, `in [0, 1]`, `finite`.
+        allowed: &'static str,
+        got: Option<String>,
+    },
+    /// What the model-free checks of an environment file found
+    /// ([`crate::check::check_spec`]), every problem at once.
+    #[error("invalid configuration: {}", join(problems))]
+    Problems {
+        problems: Vec<crate::check::Problem>,
+    },
+    /// The feeder's settings, checked by the feeder's code.
     #[error("invalid configuration: {0}")]
     InvalidConfig(String),
+    /// The model allows one instance per process and the run asks for
+    /// several threads.
+    #[error(
+        "{model} declares canBeInstantiatedOnlyOncePerProcess, so it cannot run on several \
+         threads of one process: run with --threads 1 or 0 (results do not depend on \
+         it), or with --isolate"
+    )]
+    OneInstancePerProcess { model: String },
+    /// [`crate::Env::step`] with an action index the environment does not have.
+    #[error("invalid configuration: action {action} out of range (0..{n_actions})")]
+    ActionOutOfRange { action: usize, n_actions: usize },
+    /// Action values that do not match the action variables.
+    #[error("invalid configuration: {given} action values for {expected} action variables")]
+    ActionValues { given: usize, expected: usize },
+    /// A step of an episode that has ended.
+    #[error("invalid configuration: step called on a finished episode; call reset first")]
+    EpisodeOver,
+    /// The model ended the run itself before the episode started.
+    #[error("invalid configuration: the model terminated during the warm-up, at t = {time}")]
+    TerminatedInWarmup { time: f64 },
+    /// A partial result of the run directory is not the one this run
+    /// would have written.
+    #[error("invalid configuration: partial/{file} does not match repeat {repeat}")]
+    PartialMismatch { file: String, repeat: usize },
+    /// A state the code never reaches (a bug in tclrl, reported rather
+    /// than hidden).
+    #[error("internal error: {0}")]
+    Internal(&'static str),
     /// A discretizer could not be built from the data it was given.
     #[error("discretizer: {0}")]
     Discretizer(String),
@@ -52,14 +102,40 @@ pub enum AgentError {
     #[error("{0}")]
     TooLarge(String),
     /// The worker pool could not be built.
-    #[error("thread pool: {0}")]
-    ThreadPool(String),
+    #[error("thread pool")]
+    ThreadPool(#[source] rayon::ThreadPoolBuildError),
+    /// A task panicked on the one sequential worker earlier.
+    #[error("thread pool: worker poisoned")]
+    WorkerPoisoned,
     /// Drawing a figure failed.
     #[error("figure {path}: {message}")]
     Plot { path: String, message: String },
 }
 
+/// The problems, `; `-separated.
+fn join(problems: &[crate::check::Problem]) -> String {
+    let list: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
+    list.join("; ")
+}
+
 impl AgentError {
+    pub(crate) fn setting(key: impl Into<String>, reason: impl Into<String>) -> Self {
+        AgentError::Setting {
+            key: key.into(),
+            reason: reason.into(),
+        }
+    }
+    pub(crate) fn out_of_range(
+        key: impl Into<String>,
+        allowed: &'static str,
+        got: Option<String>,
+    ) -> Self {
+        AgentError::OutOfRange {
+            key: key.into(),
+            allowed,
+            got,
+        }
+    }
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
         AgentError::Io {
             path: path.display().to_string(),

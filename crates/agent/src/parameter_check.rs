@@ -31,11 +31,11 @@ pub(crate) fn check(
     draws: &[(&str, &[VarId], &Distribution)],
 ) -> Result<(), AgentError> {
     if let Err(e) = sim.check_parameters(fixed) {
-        let message = match blame(sim, fixed, fixed_keys, &e) {
-            Some((key, range)) => format!("parameters.\"{key}\" = {}: {e}", fixed[range.start].1),
-            None => format!("parameters: {e}"),
+        let key = match blame(sim, fixed, fixed_keys, &e) {
+            Some((key, range)) => format!("parameters.\"{key}\" = {}", fixed[range.start].1),
+            None => "parameters".to_string(),
         };
-        return Err(AgentError::InvalidConfig(message));
+        return Err(AgentError::setting(key, error_text::chain(&e)));
     }
     let mut values = fixed.to_vec();
     for (key, ids, dist) in draws {
@@ -43,9 +43,13 @@ pub(crate) fn check(
             values.truncate(fixed.len());
             values.extend(ids.iter().map(|&id| (id, x)));
             if let Err(e) = sim.check_parameters(&values) {
-                return Err(AgentError::InvalidConfig(format!(
-                    "randomize.\"{key}\": {what} {x} is not a possible value: {e}"
-                )));
+                return Err(AgentError::setting(
+                    format!("randomize.\"{key}\""),
+                    format!(
+                        "{what} {x} is not a possible value: {}",
+                        error_text::chain(&e)
+                    ),
+                ));
             }
         }
     }

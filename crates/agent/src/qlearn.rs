@@ -56,9 +56,11 @@ impl QLearnerConfig {
             if (0.0..=1.0).contains(&v) {
                 Ok(())
             } else {
-                Err(AgentError::InvalidConfig(format!(
-                    "qlearning.{name} must be in [0, 1], got {v}"
-                )))
+                Err(AgentError::out_of_range(
+                    format!("qlearning.{name}"),
+                    "in [0, 1]",
+                    Some(v.to_string()),
+                ))
             }
         };
         unit("learning_rate", self.learning_rate)?;
@@ -66,10 +68,11 @@ impl QLearnerConfig {
         unit("exploration_rate", self.exploration_rate)?;
         unit("exploration_decay", self.exploration_decay)?;
         if !self.initial_q.is_finite() {
-            return Err(AgentError::InvalidConfig(format!(
-                "qlearning.initial_q must be finite, got {}",
-                self.initial_q
-            )));
+            return Err(AgentError::out_of_range(
+                "qlearning.initial_q",
+                "finite",
+                Some(self.initial_q.to_string()),
+            ));
         }
         Ok(())
     }

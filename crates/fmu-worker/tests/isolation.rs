@@ -157,7 +157,7 @@ fn each_misbehaviour_ends_in_a_typed_error_naming_the_call_the_time_and_the_last
     std::env::remove_var("FAULTY_FMU_FAULT");
     run_until_failure(&mut sim);
     let e = sim.step(0.5).unwrap_err();
-    assert!(e.to_string().contains("no longer available"), "{e}");
+    assert!(error_text::chain(&e).contains("no longer available"), "{e}");
 }
 
 #[test]
@@ -204,7 +204,7 @@ fn an_isolated_fmu_gives_the_in_process_values_bit_for_bit() {
             .set(&[x], &[1.0])
             .and_then(|()| sim.step(0.1))
             .unwrap_err();
-        trace.push((f64::NAN, e.to_string().len() as f64));
+        trace.push((f64::NAN, error_text::chain(&e).len() as f64));
         traces.push(trace);
     }
     let (a, b) = (&traces[0], &traces[1]);

@@ -61,7 +61,17 @@ pub enum Kind {
 /// The exception class of an environment's error.
 pub fn kind_of(e: &AgentError) -> Kind {
     match e {
-        AgentError::InvalidConfig(_) | AgentError::Discretizer(_) => Kind::Config,
+        AgentError::Setting { .. }
+        | AgentError::OutOfRange { .. }
+        | AgentError::Problems { .. }
+        | AgentError::InvalidConfig(_)
+        | AgentError::OneInstancePerProcess { .. }
+        | AgentError::ActionOutOfRange { .. }
+        | AgentError::ActionValues { .. }
+        | AgentError::EpisodeOver
+        | AgentError::TerminatedInWarmup { .. }
+        | AgentError::PartialMismatch { .. }
+        | AgentError::Discretizer(_) => Kind::Config,
         AgentError::Simulator(
             SimError::UnknownVariable { .. }
             | SimError::NotSettable { .. }

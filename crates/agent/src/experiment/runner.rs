@@ -147,12 +147,9 @@ impl<'a> Workers<'a> {
             ctx.progress.note(&n);
         }
         if caps.one_instance_per_process && threads != 1 {
-            return Err(AgentError::InvalidConfig(format!(
-                "{} declares canBeInstantiatedOnlyOncePerProcess, so it cannot run on several \
-                 threads of one process: run with --threads 1 or 0 (results do not depend on \
-                 it), or with --isolate",
-                facts.model
-            )));
+            return Err(AgentError::OneInstancePerProcess {
+                model: facts.model.clone(),
+            });
         }
         let (pool, sequential) = if threads == 1 {
             (None, Some(Mutex::new(probe)))
@@ -161,7 +158,7 @@ impl<'a> Workers<'a> {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
-                .map_err(|e| AgentError::ThreadPool(e.to_string()))?;
+                .map_err(AgentError::ThreadPool)?;
             (Some(pool), None)
         };
         Ok(Workers {
@@ -186,9 +183,7 @@ impl<'a> Workers<'a> {
         F: Fn(&mut Worker, usize) -> Result<T, AgentError> + Sync,
     {
         if let Some(w) = &self.sequential {
-            let mut w = w
-                .lock()
-                .map_err(|_| AgentError::ThreadPool("worker poisoned".into()))?;
+            let mut w = w.lock().map_err(|_| AgentError::WorkerPoisoned)?;
             return (0..n).map(|i| f(&mut w, i)).collect();
         }
         let pool = self.pool.as_ref().expect("a pool when not sequential");

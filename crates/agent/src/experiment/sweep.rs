@@ -182,16 +182,20 @@ fn sweep_core(
         evaluate_episodes,
     } = run;
     if actions.is_empty() || episodes == 0 {
-        return Err(AgentError::InvalidConfig(
-            "need at least one k and one episode".into(),
+        return Err(AgentError::setting(
+            "sweep",
+            "need at least one k and one episode",
         ));
     }
     if let Some(a) = actions.iter().find(|a| a.len() != spec.action.len()) {
-        return Err(AgentError::InvalidConfig(format!(
-            "constant action {a:?} has {} values for {} action variables",
-            a.len(),
-            spec.action.len()
-        )));
+        return Err(AgentError::setting(
+            format!("constant action {a:?}"),
+            format!(
+                "has {} values for {} action variables",
+                a.len(),
+                spec.action.len()
+            ),
+        ));
     }
     let t0 = Instant::now();
     let total = actions.len() * episodes + evaluate_episodes;

@@ -58,10 +58,10 @@ pub fn build_encoder(
             (None, Some(bins)) => {
                 let bins = if bootstrap && bins.needs_history() {
                     o.history_bins.as_ref().ok_or_else(|| {
-                        AgentError::InvalidConfig(format!(
-                            "observation `{}`: history from Q-learning needs history_bins",
-                            o.variable
-                        ))
+                        AgentError::setting(
+                            format!("observation `{}`", o.variable),
+                            "history from Q-learning needs history_bins",
+                        )
                     })?
                 } else {
                     bins
@@ -73,10 +73,10 @@ pub fn build_encoder(
                             .iter()
                             .position(|p| &p.variable == reference && p.levels.is_some())
                             .ok_or_else(|| {
-                                AgentError::InvalidConfig(format!(
-                                    "observation `{}`: reference `{reference}` must be an observation with levels",
-                                    o.variable
-                                ))
+                                AgentError::setting(
+                                    format!("observation `{}`", o.variable),
+                                    format!("reference `{reference}` must be an observation with levels"),
+                                )
                             })?;
                         (
                             spec.observation[r].levels.clone().unwrap_or_default(),
@@ -100,10 +100,10 @@ pub fn build_encoder(
                 )
             }
             (None, None) => {
-                return Err(AgentError::InvalidConfig(format!(
-                    "observation `{}` needs `levels` or `bins`",
-                    o.variable
-                )))
+                return Err(AgentError::setting(
+                    format!("observation `{}`", o.variable),
+                    "needs `levels` or `bins`",
+                ))
             }
         };
         digits.push(ObservationDigit {
@@ -373,7 +373,7 @@ fn repeat_episode(
         Next::History(e) => {
             env.set_steps(train_steps);
             let bootstrap = bootstrap.ok_or_else(|| {
-                AgentError::InvalidConfig("history episodes without a bootstrap binning".into())
+                AgentError::Internal("history episodes without a bootstrap binning")
             })?;
             let agent = match &mut p.history_agent {
                 Some(a) => a,
@@ -450,9 +450,7 @@ fn trained<'p>(
     }
     match (&p.encoder, &mut p.agent) {
         (Some(e), Some(a)) => Ok((e, a)),
-        _ => Err(AgentError::InvalidConfig(
-            "a training repeat lost its agent".into(),
-        )),
+        _ => Err(AgentError::Internal("a training repeat lost its agent")),
     }
 }
 
@@ -533,8 +531,8 @@ fn train_repeat(
     let (encoder, agent) = match (p.encoder, p.agent) {
         (Some(e), Some(a)) => (e, a),
         _ => {
-            return Err(AgentError::InvalidConfig(
-                "a training repeat finished without an agent".into(),
+            return Err(AgentError::Internal(
+                "a training repeat finished without an agent",
             ))
         }
     };
@@ -556,26 +554,25 @@ fn train_repeat(
 pub(crate) fn validate(spec: &EnvSpec) -> Result<(), AgentError> {
     let t = &spec.train;
     if t.repeats == 0 || t.train_episodes == 0 || t.test_episodes == 0 {
-        return Err(AgentError::InvalidConfig(
-            "repeats, train_episodes and test_episodes must be >= 1".into(),
+        return Err(AgentError::out_of_range(
+            "repeats, train_episodes and test_episodes",
+            ">= 1",
+            None,
         ));
     }
     if t.test_steps == Some(0) {
-        return Err(AgentError::InvalidConfig(
-            "train.test_steps must be >= 1".into(),
-        ));
+        return Err(AgentError::out_of_range("train.test_steps", ">= 1", None));
     }
     let needs_ca = needs_history(spec) && matches!(t.history, HistorySpec::CompetingApproach);
     if (t.competing.enabled || needs_ca) && t.competing.select_episodes == 0 {
-        return Err(AgentError::InvalidConfig(
-            "competing approach needs non-empty ks and select_episodes >= 1".into(),
+        return Err(AgentError::setting(
+            "train.competing",
+            "the competing approach needs non-empty ks and select_episodes >= 1",
         ));
     }
     if let HistorySpec::QLearning { episodes: 0 } = t.history {
         if needs_history(spec) {
-            return Err(AgentError::InvalidConfig(
-                "history.episodes must be >= 1".into(),
-            ));
+            return Err(AgentError::out_of_range("history.episodes", ">= 1", None));
         }
     }
     Ok(())
@@ -652,9 +649,10 @@ fn train_core(
         })?;
         if reused {
             if res.repeat != r || res.test_metric.len() != t.test_episodes {
-                return Err(AgentError::InvalidConfig(format!(
-                    "partial/{name} does not match repeat {r}"
-                )));
+                return Err(AgentError::PartialMismatch {
+                    file: name.to_string(),
+                    repeat: r,
+                });
             }
             run.note(&format!("repeat {r}: finished, reused"));
             ctx.progress.inc(per_repeat as u64);

@@ -1,16 +1,20 @@
-//! A Gymnasium-like episode over any [`Simulator`], compiled from an
-//! [`EnvSpec`]: names resolved to variable ids and expressions bound to
-//! value slots once, so a step is `set` + `step` + one `get` + a few
-//! expression evaluations, with no allocation.
+//! A Gymnasium-like episode over any [`Simulator`], run from a
+//! [`Compiled`] environment file (`compile.rs`: names resolved to variable
+//! ids and expressions bound to value slots once), so a step is `set` +
+//! `step` + one `get` + a few expression evaluations, with no allocation.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use simulator::{Causality, ResetStrategy, SimError, Simulator, StepOutcome, VarId};
+use simulator::{ResetStrategy, SimError, Simulator, StepOutcome, VarId};
 
 use crate::error::AgentError;
-use crate::expr::{Expression, Parsed};
-use crate::spec::{Aggregate, Distribution, DoneEnds, EnvSpec, ParamValue};
+use crate::expr::Expression;
+use crate::spec::{Aggregate, Distribution, DoneEnds, EnvSpec};
+
+mod compile;
+
+pub use compile::Compiled;
 
 /// Slot 0 of the value buffer holds the simulation time.
 pub const TIME_SLOT: usize = 0;
@@ -64,389 +68,6 @@ pub struct StepResult {
     pub terminated: bool,
     /// The window is over (time limit).
     pub truncated: bool,
-}
-
-/// A per-episode draw: variables and their distribution.
-#[derive(Debug, Clone)]
-struct Draw {
-    ids: Vec<VarId>,
-    dist: Distribution,
-    /// Re-drawn every so many steps during the episode (`[resample]`).
-    every_steps: Option<usize>,
-}
-
-/// The environment file compiled against one simulator's variables.
-#[derive(Debug, Clone)]
-pub struct Compiled {
-    pub spec: EnvSpec,
-    step: f64,
-    start: f64,
-    n_steps: usize,
-    pub strategy: ResetStrategy,
-    fixed_ids: Vec<VarId>,
-    fixed_values: Vec<f64>,
-    draws: Vec<Draw>,
-    n_draws: usize,
-    /// Some draw is re-drawn during the episode.
-    resampled: bool,
-    action_ids: Vec<VarId>,
-    /// `n_actions x n_action_vars`, row-major.
-    action_table: Vec<f64>,
-    warmup: Option<Vec<f64>>,
-    read_ids: Vec<VarId>,
-    read_names: Vec<String>,
-    /// Initial value buffer: time, read values, constants.
-    buf_template: Vec<f64>,
-    reward: Expression,
-    done: Option<Expression>,
-    metric: Expression,
-    /// The key the metric expression comes from (the reward by default).
-    metric_key: &'static str,
-    /// Buffer slot of every observation.
-    pub obs_slots: Vec<usize>,
-    columns: Vec<String>,
-}
-
-/// What the names of an environment file resolve to.
-struct Resolver<'a> {
-    table: &'a simulator::VariableTable,
-    constants: &'a std::collections::BTreeMap<String, f64>,
-    read_ids: Vec<VarId>,
-    n_reads_fixed: bool,
-}
-
-impl Resolver<'_> {
-    /// Buffer slot of a name: time, a read variable (added on first use),
-    /// or a constant (placed after the reads by `finish`; encoded here as
-    /// `usize::MAX - index`).
-    fn slot(&mut self, name: &str) -> Result<usize, String> {
-        if name == "time" {
-            return Ok(TIME_SLOT);
-        }
-        if let Some(i) = self.constants.keys().position(|k| k == name) {
-            return Ok(usize::MAX - i);
-        }
-        match self.table.find(name) {
-            Some(id) => {
-                if let Some(j) = self.read_ids.iter().position(|&r| r == id) {
-                    return Ok(1 + j);
-                }
-                assert!(!self.n_reads_fixed, "reads are fixed");
-                self.read_ids.push(id);
-                Ok(self.read_ids.len())
-            }
-            None => Err(did_you_mean::hint(
-                name,
-                self.table
-                    .iter()
-                    .map(|(_, v)| v.name.as_str())
-                    .chain(self.constants.keys().map(String::as_str)),
-            )),
-        }
-    }
-}
-
-fn cfg_err(m: String) -> AgentError {
-    AgentError::InvalidConfig(m)
-}
-
-impl Compiled {
-    /// Resolve every name of `spec` against `sim`'s variables. The checks
-    /// here are what running needs; [`crate::check`] reports everything
-    /// with file, key and value.
-    pub fn new(spec: &EnvSpec, sim: &dyn Simulator) -> Result<Compiled, AgentError> {
-        let table = sim.variables();
-        let caps = sim.capabilities();
-        let problems = crate::check::check_spec(spec);
-        if !problems.is_empty() {
-            let list: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
-            return Err(cfg_err(list.join("; ")));
-        }
-        if let Some((name, id)) = spec
-            .constants
-            .keys()
-            .find_map(|k| table.find(k).map(|id| (k, id)))
-        {
-            return Err(cfg_err(format!(
-                "constants.{name}: the model has a variable `{}`: a constant of that name would hide it in expressions; give the constant another name",
-                table.name(id)
-            )));
-        }
-        let steps = spec
-            .steps()
-            .ok_or_else(|| cfg_err("time: give `steps` or `stop`".into()))?;
-        if !(spec.time.step > 0.0 && spec.time.step.is_finite()) || steps == 0 {
-            return Err(cfg_err(format!(
-                "time.step must be > 0 and the episode at least one step, got step {} and {steps} steps",
-                spec.time.step
-            )));
-        }
-        // Fixed parameters: patterns first, then exact names, each in key order.
-        let mut fixed_ids = Vec::new();
-        let mut fixed_values = Vec::new();
-        let mut fixed_keys = Vec::new();
-        let mut keys: Vec<(&String, &ParamValue)> = spec.parameters.iter().collect();
-        keys.sort_by_key(|(k, _)| !k.contains(['*', '?']));
-        for (key, value) in keys {
-            let first = fixed_ids.len();
-            let v = match value {
-                ParamValue::Number(x) => *x,
-                ParamValue::Bool(b) => f64::from(u8::from(*b)),
-                ParamValue::Expression(e) => crate::expr::eval_constant(e, &spec.constants)
-                    .map_err(|e| cfg_err(format!("parameters.{key}: {e}")))?,
-            };
-            for id in table.expand_or_err(key)? {
-                fixed_ids.push(id);
-                fixed_values.push(v);
-            }
-            fixed_keys.push((key.as_str(), first..fixed_ids.len()));
-        }
-        let mut draws = Vec::new();
-        for (key, dist) in &spec.randomize {
-            let ids = table.expand_or_err(key)?;
-            let every_steps = match spec.resample.get(key) {
-                None => None,
-                Some(&period) => {
-                    let n = period / spec.time.step;
-                    if !(period > 0.0 && period.is_finite())
-                        || n.round() < 1.0
-                        || (n - n.round()).abs() > 1e-9 * n.max(1.0)
-                    {
-                        return Err(cfg_err(format!(
-                            "resample.\"{key}\" = {period}: the period must be a positive whole number of time.step ({})",
-                            spec.time.step
-                        )));
-                    }
-                    if let Some(&id) = ids.iter().find(|&&id| !table.get(id).settable_during_run())
-                    {
-                        let v = table.get(id);
-                        return Err(cfg_err(format!(
-                            "resample.\"{key}\": `{}` is {} and {}: it cannot be changed during a run (re-drawing needs an input or a tunable parameter, such as the feeder's `tcl[N].u` in the exported FMU and in the native model)",
-                            v.name, v.causality, v.variability
-                        )));
-                    }
-                    Some(n.round() as usize)
-                }
-            };
-            draws.push(Draw {
-                ids,
-                dist: dist.clone(),
-                every_steps,
-            });
-        }
-        if let Some(key) = spec
-            .resample
-            .keys()
-            .find(|k| !spec.randomize.contains_key(*k))
-        {
-            return Err(cfg_err(format!(
-                "resample.\"{key}\": not a key of [randomize] (only drawn values can be re-drawn)"
-            )));
-        }
-        // The model's own checks (the feeder's physics) of these values.
-        let fixed: Vec<(VarId, f64)> = fixed_ids
-            .iter()
-            .copied()
-            .zip(fixed_values.iter().copied())
-            .collect();
-        let drawn: Vec<_> = (spec.randomize.iter().zip(&draws))
-            .map(|((key, _), d)| (key.as_str(), d.ids.as_slice(), &d.dist))
-            .collect();
-        crate::parameter_check::check(sim, &fixed, &fixed_keys, &drawn)?;
-        let n_draws = draws.iter().map(|d| d.ids.len()).sum();
-        let action_ids = spec
-            .action
-            .iter()
-            .map(|a| table.lookup(&a.variable))
-            .collect::<Result<Vec<_>, _>>()?;
-        let n_actions = spec.n_actions();
-        if n_actions == 0 {
-            return Err(cfg_err(
-                "action: every action needs at least one value".into(),
-            ));
-        }
-        let action_table: Vec<f64> = (0..n_actions).flat_map(|a| spec.action_values(a)).collect();
-        let warmup = if spec.time.warmup.is_empty() {
-            None
-        } else {
-            Some(
-                spec.action
-                    .iter()
-                    .map(|a| {
-                        spec.time.warmup.get(&a.variable).copied().ok_or_else(|| {
-                            cfg_err(format!("time.warmup: no value for action `{}`", a.variable))
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?,
-            )
-        };
-        if spec.time.start > 0.0 && warmup.is_none() {
-            return Err(cfg_err(
-                "time.start > 0 needs time.warmup (the action held until start)".into(),
-            ));
-        }
-        // Reads: observations first, then expression names, then `record`.
-        let mut r = Resolver {
-            table,
-            constants: &spec.constants,
-            read_ids: Vec::new(),
-            n_reads_fixed: false,
-        };
-        let mut obs_slots = Vec::new();
-        for o in &spec.observation {
-            let s = r.slot(&o.variable).map_err(|hint| {
-                cfg_err(format!(
-                    "observation: unknown variable `{}`{hint}",
-                    o.variable
-                ))
-            })?;
-            obs_slots.push(s);
-        }
-        let ep = &spec.episode;
-        let bind = |src: &str, key: &str, r: &mut Resolver| -> Result<Expression, AgentError> {
-            Parsed::parse(src)
-                .and_then(|p| p.bind(|n| r.slot(n)))
-                .map_err(|e| cfg_err(format!("episode.{key}: {e}")))
-        };
-        let mut reward = bind(&ep.reward, "reward", &mut r)?;
-        let mut done = match &ep.done {
-            Some(d) => Some(bind(d, "done", &mut r)?),
-            None => None,
-        };
-        let mut metric = bind(ep.metric.as_deref().unwrap_or(&ep.reward), "metric", &mut r)?;
-        for name in &ep.record {
-            r.slot(name).map_err(|hint| {
-                cfg_err(format!("episode.record: unknown variable `{name}`{hint}"))
-            })?;
-        }
-        r.n_reads_fixed = true;
-        let read_ids = r.read_ids;
-        // Constants go after the reads.
-        let n_reads = read_ids.len();
-        let fix = |s: usize| {
-            if s > usize::MAX / 2 {
-                1 + n_reads + (usize::MAX - s)
-            } else {
-                s
-            }
-        };
-        for e in [Some(&mut reward), done.as_mut(), Some(&mut metric)]
-            .into_iter()
-            .flatten()
-        {
-            e.remap_slots(fix);
-        }
-        for s in obs_slots.iter_mut() {
-            *s = fix(*s);
-        }
-        let mut buf_template = vec![0.0; 1 + n_reads];
-        buf_template.extend(spec.constants.values().copied());
-        let read_names: Vec<String> = read_ids
-            .iter()
-            .map(|&id| table.name(id).to_string())
-            .collect();
-        // Trajectory columns: time, every read variable, the action(s).
-        let mut columns = vec!["t".to_string()];
-        columns.extend(read_names.iter().cloned());
-        match spec.action.as_slice() {
-            [_] => columns.push(spec.action_label()),
-            many => columns.extend(
-                many.iter()
-                    .map(|a| a.name.clone().unwrap_or_else(|| a.variable.clone())),
-            ),
-        }
-        // Reset strategy.
-        // A snapshot can only take draws that may be set after
-        // initialisation; `auto` takes it only for inputs: a drawn
-        // parameter, even a tunable one, may feed relations and `when`
-        // clauses that initialisation evaluates without firing, so it is
-        // applied by a fresh initialisation unless `reset = "snapshot"`
-        // asks otherwise.
-        let settable = |id: &VarId| table.get(*id).settable_during_run();
-        let input = |id: &VarId| table.get(*id).causality == Causality::Input;
-        let drawn = || draws.iter().flat_map(|d| d.ids.iter());
-        let draws_need_init = !drawn().all(settable);
-        let auto_needs_init = !drawn().all(|id| settable(id) && input(id));
-        let strategy = match spec.reset.fixed() {
-            Some(s) if !s.allowed(caps) => {
-                return Err(cfg_err(format!(
-                    "reset = \"{s}\" is not possible for {} (capabilities: {caps:?})",
-                    sim.model_name()
-                )))
-            }
-            Some(ResetStrategy::Snapshot) if draws_need_init => {
-                return Err(cfg_err(
-                    "reset = \"snapshot\" needs every [randomize] variable to be settable after initialisation (an input or a tunable parameter)".into(),
-                ))
-            }
-            Some(s) => s,
-            None => ResetStrategy::choose(caps, auto_needs_init),
-        };
-        Ok(Compiled {
-            spec: spec.clone(),
-            step: spec.time.step,
-            start: spec.time.start,
-            n_steps: steps,
-            strategy,
-            fixed_ids,
-            fixed_values,
-            resampled: draws.iter().any(|d| d.every_steps.is_some()),
-            draws,
-            n_draws,
-            action_ids,
-            action_table,
-            warmup,
-            read_ids,
-            read_names,
-            buf_template,
-            reward,
-            done,
-            metric,
-            metric_key: if ep.metric.is_some() {
-                "episode.metric"
-            } else {
-                "episode.reward (the metric by default)"
-            },
-            obs_slots,
-            columns,
-        })
-    }
-
-    pub fn n_actions(&self) -> usize {
-        self.action_table.len() / self.action_ids.len()
-    }
-    pub fn n_action_vars(&self) -> usize {
-        self.action_ids.len()
-    }
-    pub fn n_steps(&self) -> usize {
-        self.n_steps
-    }
-    /// Steps of the warm-up from 0 to `time.start`.
-    pub fn warmup_steps(&self) -> usize {
-        if self.start > 0.0 {
-            let n = self.start / self.step;
-            if n.is_finite() {
-                (n - 1e-9).ceil().max(0.0) as usize
-            } else {
-                usize::MAX
-            }
-        } else {
-            0
-        }
-    }
-    /// Names of the variables read at every step (buffer slots 1..).
-    pub fn read_names(&self) -> &[String] {
-        &self.read_names
-    }
-    /// The trajectory's column names.
-    pub fn columns(&self) -> &[String] {
-        &self.columns
-    }
-    /// Values of action `a`.
-    pub fn action(&self, a: usize) -> &[f64] {
-        let n = self.action_ids.len();
-        &self.action_table[a * n..(a + 1) * n]
-    }
 }
 
 /// One draw from `dist`.
@@ -654,10 +275,9 @@ impl<S: Simulator> Env<S> {
         while self.sim.time() < self.c.start - eps {
             let h = self.c.step.min(self.c.start - self.sim.time());
             if self.sim.step(h)? == StepOutcome::Terminated {
-                return Err(AgentError::InvalidConfig(format!(
-                    "the model terminated during the warm-up, at t = {}",
-                    self.sim.time()
-                )));
+                return Err(AgentError::TerminatedInWarmup {
+                    time: self.sim.time(),
+                });
             }
             if self.c.resampled {
                 self.count_step()?;
@@ -726,10 +346,10 @@ impl<S: Simulator> Env<S> {
     /// Apply action `a` (an index into the action space) for one step.
     pub fn step(&mut self, a: usize) -> Result<StepResult, AgentError> {
         if a >= self.c.n_actions() {
-            return Err(AgentError::InvalidConfig(format!(
-                "action {a} out of range (0..{})",
-                self.c.n_actions()
-            )));
+            return Err(AgentError::ActionOutOfRange {
+                action: a,
+                n_actions: self.c.n_actions(),
+            });
         }
         let n = self.c.action_ids.len();
         self.last_action
@@ -740,11 +360,10 @@ impl<S: Simulator> Env<S> {
     /// Apply any action values (one per action variable) for one step.
     pub fn step_values(&mut self, values: &[f64]) -> Result<StepResult, AgentError> {
         if values.len() != self.last_action.len() {
-            return Err(AgentError::InvalidConfig(format!(
-                "{} action values for {} action variables",
-                values.len(),
-                self.last_action.len()
-            )));
+            return Err(AgentError::ActionValues {
+                given: values.len(),
+                expected: self.last_action.len(),
+            });
         }
         self.last_action.copy_from_slice(values);
         self.advance()
@@ -753,9 +372,7 @@ impl<S: Simulator> Env<S> {
     #[inline]
     fn advance(&mut self) -> Result<StepResult, AgentError> {
         if self.done {
-            return Err(AgentError::InvalidConfig(
-                "step called on a finished episode; call reset first".into(),
-            ));
+            return Err(AgentError::EpisodeOver);
         }
         self.sim.set(&self.c.action_ids, &self.last_action)?;
         let outcome = self.sim.step(self.c.step)?;
@@ -973,7 +590,10 @@ mod tests {
             let e = Env::from_spec(ToySim::default(), &s)
                 .err()
                 .expect("refused");
-            assert!(matches!(e, AgentError::InvalidConfig(_)), "{e}");
+            assert!(
+                matches!(e, AgentError::Setting { .. } | AgentError::Problems { .. }),
+                "{e}"
+            );
         }
     }
 
