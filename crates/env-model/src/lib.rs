@@ -309,7 +309,7 @@ impl Model {
                 )
                 .map_err(|e| SimError::Simulation {
                     time: 0.0,
-                    message: e.to_string(),
+                    message: error_text::chain(&e),
                     source: Some(Box::new(e)),
                 })?,
             ),
@@ -320,44 +320,5 @@ impl Model {
     /// One simulator per worker.
     pub fn into_factory(self) -> Box<SimulatorFactory> {
         Box::new(move || self.instantiate())
-    }
-}
-
-/// An error and its causes joined by ": ", leaving out a cause whose text
-/// is already shown (the libraries' messages often include their cause):
-/// how the CLI prints errors, and the text of the Python exceptions.
-pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = String::new();
-    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
-    while let Some(c) = cause {
-        let part = c.to_string();
-        if !text.contains(&part) {
-            if !text.is_empty() {
-                text.push_str(": ");
-            }
-            text.push_str(&part);
-        }
-        cause = c.source();
-    }
-    text
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn error_chain_leaves_out_causes_already_in_the_message() {
-        #[derive(Debug, thiserror::Error)]
-        #[error("reading x.csv: no such file")]
-        struct Inner(#[source] std::io::Error);
-        #[derive(Debug, thiserror::Error)]
-        #[error("simulating")]
-        struct Outer(#[source] Inner);
-        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
-        assert_eq!(
-            error_chain(&Outer(Inner(io))),
-            "simulating: reading x.csv: no such file"
-        );
     }
 }

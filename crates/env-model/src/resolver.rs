@@ -229,7 +229,6 @@ impl ModelResolver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::error_chain;
 
     fn spec(model: &str) -> EnvSpec {
         EnvSpec::from_toml(&format!(
@@ -306,7 +305,7 @@ mod tests {
             )
             .err()
             .unwrap();
-        let chain = error_chain(&e);
+        let chain = error_text::chain(&e);
         assert!(chain.starts_with("reading "), "{chain}");
         assert!(chain.contains("modelica/TCLGrid.mo"), "{chain}");
         let e = r

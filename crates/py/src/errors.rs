@@ -1,5 +1,5 @@
 //! Rust errors as Python exceptions, with the CLI's messages (the error and
-//! its causes joined by ": ", see [`env_model::error_chain`]), and panics
+//! its causes joined by ": ", see [`error_text::chain`]), and panics
 //! caught before they reach Python.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -46,7 +46,7 @@ pub fn config_error(message: impl Into<String>) -> PyErr {
 }
 
 pub fn model_error(e: &env_model::ModelError) -> PyErr {
-    ModelError::new_err(env_model::error_chain(e))
+    ModelError::new_err(error_text::chain(e))
 }
 
 /// Which exception class an error becomes.
@@ -61,7 +61,16 @@ pub enum Kind {
 /// The exception class of an environment's error.
 pub fn kind_of(e: &AgentError) -> Kind {
     match e {
-        AgentError::InvalidConfig(_) | AgentError::Discretizer(_) => Kind::Config,
+        AgentError::Setting { .. }
+        | AgentError::OutOfRange { .. }
+        | AgentError::Problems { .. }
+        | AgentError::OneInstancePerProcess { .. }
+        | AgentError::ActionOutOfRange { .. }
+        | AgentError::ActionValues { .. }
+        | AgentError::EpisodeOver
+        | AgentError::TerminatedInWarmup { .. }
+        | AgentError::PartialMismatch { .. }
+        | AgentError::Discretizer(_) => Kind::Config,
         AgentError::Simulator(
             SimError::UnknownVariable { .. }
             | SimError::NotSettable { .. }
@@ -83,7 +92,7 @@ pub fn raise(kind: Kind, text: String) -> PyErr {
 }
 
 pub fn agent_error(e: &AgentError) -> PyErr {
-    raise(kind_of(e), env_model::error_chain(e))
+    raise(kind_of(e), error_text::chain(e))
 }
 
 /// The feeder's settings refused (a [`ConfigError`]), or its environment's
@@ -91,7 +100,7 @@ pub fn agent_error(e: &AgentError) -> PyErr {
 pub fn feeder_error(e: &feeder::FeederError) -> PyErr {
     match e {
         feeder::FeederError::Agent(e) => agent_error(e),
-        other => raise(Kind::Config, env_model::error_chain(other)),
+        other => raise(Kind::Config, error_text::chain(other)),
     }
 }
 

@@ -81,9 +81,23 @@ impl ModelFacts {
 }
 
 fn make_worker(factory: &SimulatorFactory, spec: &EnvSpec) -> Result<Worker, AgentError> {
-    let sim =
-        factory().map_err(|e| SimError::Other(format!("could not create the simulator: {e}")))?;
+    let sim = factory().map_err(|e| {
+        SimError::Other(format!(
+            "could not create the simulator: {}",
+            error_text::chain(&e)
+        ))
+    })?;
     Env::from_spec(sim, spec)
+}
+
+/// A worker that could not be made, for each task it would have run (the
+/// error itself stays with the thread that made it).
+fn worker_failed(e: &AgentError) -> AgentError {
+    let text = match e {
+        AgentError::Simulator(s) => error_text::chain(s),
+        other => error_text::chain(other),
+    };
+    AgentError::Simulator(SimError::Other(text))
 }
 
 /// The workers of one experiment. With one thread every task runs on the
@@ -133,12 +147,9 @@ impl<'a> Workers<'a> {
             ctx.progress.note(&n);
         }
         if caps.one_instance_per_process && threads != 1 {
-            return Err(AgentError::InvalidConfig(format!(
-                "{} declares canBeInstantiatedOnlyOncePerProcess, so it cannot run on several \
-                 threads of one process: run with --threads 1 or 0 (results do not depend on \
-                 it), or with --isolate",
-                facts.model
-            )));
+            return Err(AgentError::OneInstancePerProcess {
+                model: facts.model.clone(),
+            });
         }
         let (pool, sequential) = if threads == 1 {
             (None, Some(Mutex::new(probe)))
@@ -147,7 +158,7 @@ impl<'a> Workers<'a> {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
-                .map_err(|e| AgentError::ThreadPool(e.to_string()))?;
+                .map_err(AgentError::ThreadPool)?;
             (Some(pool), None)
         };
         Ok(Workers {
@@ -172,9 +183,7 @@ impl<'a> Workers<'a> {
         F: Fn(&mut Worker, usize) -> Result<T, AgentError> + Sync,
     {
         if let Some(w) = &self.sequential {
-            let mut w = w
-                .lock()
-                .map_err(|_| AgentError::ThreadPool("worker poisoned".into()))?;
+            let mut w = w.lock().map_err(|_| AgentError::WorkerPoisoned)?;
             return (0..n).map(|i| f(&mut w, i)).collect();
         }
         let pool = self.pool.as_ref().expect("a pool when not sequential");
@@ -185,7 +194,7 @@ impl<'a> Workers<'a> {
                     || make_worker(self.factory, &self.spec),
                     |w, i| match w {
                         Ok(w) => f(w, i),
-                        Err(e) => Err(AgentError::Simulator(SimError::Other(e.to_string()))),
+                        Err(e) => Err(worker_failed(e)),
                     },
                 )
                 .collect()
