@@ -9,18 +9,17 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::AgentError;
+use crate::error::{AgentError, DiscretizerError};
+use crate::experiment::SizeError;
 use crate::spec::MAX_BINS;
 use crate::stats::quantile_sorted;
 
 /// Refuse a bin count beyond [`MAX_BINS`] before its edges are allocated.
-fn bounded(what: &str, n: f64) -> Result<(), AgentError> {
+fn bounded(what: &'static str, n: f64) -> Result<(), AgentError> {
     if n <= MAX_BINS as f64 {
         Ok(())
     } else {
-        Err(AgentError::Discretizer(format!(
-            "{what} would make {n} bins; at most {MAX_BINS} per observation"
-        )))
+        Err(DiscretizerError::TooManyBins { what, bins: n }.into())
     }
 }
 
@@ -45,14 +44,10 @@ impl EdgeBins {
     /// Bins from inner edges; they must be finite and strictly increasing.
     pub fn new(edges: Vec<f64>) -> Result<Self, AgentError> {
         if edges.iter().any(|e| !e.is_finite()) {
-            return Err(AgentError::Discretizer(format!(
-                "bin edges must be finite, got {edges:?}"
-            )));
+            return Err(DiscretizerError::EdgesNotFinite { edges }.into());
         }
         if edges.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(AgentError::Discretizer(format!(
-                "bin edges must be strictly increasing, got {edges:?}"
-            )));
+            return Err(DiscretizerError::EdgesNotIncreasing { edges }.into());
         }
         Ok(EdgeBins { edges })
     }
@@ -96,10 +91,12 @@ impl EqualWidthBins {
     /// The bins as edges: `lo + i (hi - lo) / n` for `i = 1..n`.
     pub fn build(&self) -> Result<EdgeBins, AgentError> {
         if self.n == 0 || !self.lo.is_finite() || !self.hi.is_finite() || self.lo >= self.hi {
-            return Err(AgentError::Discretizer(format!(
-                "equal-width bins need n >= 1 and finite lo < hi, got n = {}, [{}, {}]",
-                self.n, self.lo, self.hi
-            )));
+            return Err(DiscretizerError::EqualWidth {
+                n: self.n,
+                lo: self.lo,
+                hi: self.hi,
+            }
+            .into());
         }
         bounded("equal-width binning", self.n as f64)?;
         let w = (self.hi - self.lo) / self.n as f64;
@@ -107,20 +104,18 @@ impl EqualWidthBins {
     }
 }
 
-fn sorted_finite(data: &[f64], what: &str) -> Result<Vec<f64>, AgentError> {
+fn sorted_finite(data: &[f64], what: &'static str) -> Result<Vec<f64>, AgentError> {
     let mut s: Vec<f64> = data.iter().copied().filter(|x| x.is_finite()).collect();
     if s.len() < 2 {
-        return Err(AgentError::Discretizer(format!(
-            "{what} needs at least 2 finite historical samples, got {}",
-            s.len()
-        )));
+        return Err(DiscretizerError::TooFewSamples {
+            what,
+            samples: s.len(),
+        }
+        .into());
     }
     s.sort_by(f64::total_cmp);
     if s[0] == s[s.len() - 1] {
-        return Err(AgentError::Discretizer(format!(
-            "{what}: all historical samples equal {}",
-            s[0]
-        )));
+        return Err(DiscretizerError::ConstantSamples { what, value: s[0] }.into());
     }
     Ok(s)
 }
@@ -137,9 +132,7 @@ impl FreedmanDiaconisBins {
         let s = sorted_finite(data, "Freedman-Diaconis binning")?;
         let iqr = quantile_sorted(&s, 0.75) - quantile_sorted(&s, 0.25);
         if iqr <= 0.0 {
-            return Err(AgentError::Discretizer(
-                "Freedman-Diaconis binning: historical data has zero interquartile range".into(),
-            ));
+            return Err(DiscretizerError::ZeroInterquartileRange.into());
         }
         Ok(2.0 * iqr * (s.len() as f64).powf(-1.0 / 3.0))
     }
@@ -176,10 +169,7 @@ impl Default for QuantileBins {
 impl QuantileBins {
     pub fn build(&self, data: &[f64]) -> Result<EdgeBins, AgentError> {
         if !(self.q > 0.0 && self.q < 1.0) {
-            return Err(AgentError::Discretizer(format!(
-                "quantile step q must be in (0, 1), got {}",
-                self.q
-            )));
+            return Err(DiscretizerError::QuantileStep { q: self.q }.into());
         }
         bounded("quantile binning", (1.0 / self.q - 1e-9).floor() + 1.0)?;
         let s = sorted_finite(data, "quantile binning")?;
@@ -213,10 +203,11 @@ impl Default for ReferenceEdgeBins {
 impl ReferenceEdgeBins {
     pub fn build(&self, data: &[f64], reference: f64) -> Result<EdgeBins, AgentError> {
         if self.n < 2 || !reference.is_finite() {
-            return Err(AgentError::Discretizer(format!(
-                "reference-edge bins need n >= 2 and a finite reference, got n = {}, reference {}",
-                self.n, reference
-            )));
+            return Err(DiscretizerError::ReferenceEdge {
+                n: self.n,
+                reference,
+            }
+            .into());
         }
         bounded("reference-edge binning", self.n as f64)?;
         let s = sorted_finite(data, "reference-edge binning")?;
@@ -314,24 +305,27 @@ impl StateEncoder {
         for (i, d) in digits.iter().enumerate() {
             if let DigitMap::Bins { bins, reference } = &d.map {
                 if bins.is_empty() {
-                    return Err(AgentError::Discretizer(format!("`{}` has no bins", d.name)));
+                    return Err(DiscretizerError::NoBins {
+                        observation: d.name.clone(),
+                    }
+                    .into());
                 }
                 if let Some(r) = *reference {
                     let ok = r < i
                         && matches!(&digits[r].map, DigitMap::Levels(l) if l.len() == bins.len());
                     if !ok {
-                        return Err(AgentError::Discretizer(format!(
-                            "`{}`: its reference must be an earlier observation with one level per bin set",
-                            d.name
-                        )));
+                        return Err(DiscretizerError::BadReference {
+                            observation: d.name.clone(),
+                        }
+                        .into());
                     }
                 }
             }
             if d.radix == 0 {
-                return Err(AgentError::Discretizer(format!(
-                    "`{}` has no levels",
-                    d.name
-                )));
+                return Err(DiscretizerError::NoLevels {
+                    observation: d.name.clone(),
+                }
+                .into());
             }
         }
         // Every state index must fit: `state` and `describe` then never overflow.
@@ -340,11 +334,10 @@ impl StateEncoder {
             .try_fold(1usize, |n, d| n.checked_mul(d.radix))
             .is_none()
         {
-            let radices: Vec<String> = digits.iter().map(|d| d.radix.to_string()).collect();
-            return Err(AgentError::TooLarge(format!(
-                "the observations make {} states: too many to count",
-                radices.join(" x ")
-            )));
+            return Err(SizeError::StateCount {
+                radices: digits.iter().map(|d| d.radix).collect(),
+            }
+            .into());
         }
         Ok(StateEncoder { digits })
     }
@@ -542,6 +535,45 @@ mod tests {
         assert_eq!(enc.state(&[1.1, 0.7]), 5);
         assert_eq!(enc.state(&[1.12, 0.7]), 5);
         assert_eq!(enc.describe(5), vec![(1.1, 1.1), (0.5, 1.0)]);
+    }
+
+    #[test]
+    fn encoders_refuse_observations_without_bins_and_state_counts_that_overflow() {
+        let digit = |name: &str, radix| ObservationDigit {
+            name: name.into(),
+            slot: 0,
+            map: DigitMap::Levels(vec![0.0; radix]),
+            radix,
+        };
+        let e = StateEncoder::new(vec![digit("x", 0)]).unwrap_err();
+        assert!(
+            matches!(&e, AgentError::Discretizer(DiscretizerError::NoLevels { observation }) if observation == "x"),
+            "{e:?}"
+        );
+        assert_eq!(e.to_string(), "discretizer: `x` has no levels");
+        let huge = ObservationDigit {
+            map: DigitMap::Levels(vec![0.0]),
+            ..digit("y", 0)
+        };
+        let e = StateEncoder::new(vec![
+            ObservationDigit {
+                radix: usize::MAX,
+                ..huge.clone()
+            },
+            ObservationDigit { radix: 2, ..huge },
+        ])
+        .unwrap_err();
+        assert!(
+            matches!(&e, AgentError::TooLarge(SizeError::StateCount { radices }) if radices.len() == 2),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "the observations make {} x 2 states: too many to count",
+                usize::MAX
+            )
+        );
     }
 
     proptest! {

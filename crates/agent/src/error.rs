@@ -1,6 +1,9 @@
-//! The one error type of the crate.
+//! The errors of the crate: [`AgentError`], and the discretizers' own
+//! [`DiscretizerError`] it carries.
 
 use simulator::SimError;
+
+use crate::spec::MAX_BINS;
 
 /// Everything that can go wrong in an experiment.
 #[derive(Debug, thiserror::Error)]
@@ -76,7 +79,7 @@ pub enum AgentError {
     Internal(&'static str),
     /// A discretizer could not be built from the data it was given.
     #[error("discretizer: {0}")]
-    Discretizer(String),
+    Discretizer(DiscretizerError),
     /// Reading or writing an output file failed; the cause says how.
     #[error("{path}")]
     Io {
@@ -96,8 +99,8 @@ pub enum AgentError {
     #[error(transparent)]
     RunDir(#[from] run_dir::RunDirError),
     /// The run's size is beyond the limits (see `experiment::size`).
-    #[error("{0}")]
-    TooLarge(String),
+    #[error(transparent)]
+    TooLarge(#[from] crate::experiment::SizeError),
     /// The worker pool could not be built.
     #[error("thread pool")]
     ThreadPool(#[source] rayon::ThreadPoolBuildError),
@@ -107,6 +110,56 @@ pub enum AgentError {
     /// Drawing a figure failed.
     #[error("figure {path}: {message}")]
     Plot { path: String, message: String },
+}
+
+/// What is wrong with the bins asked for or with the data they are built
+/// from.
+#[derive(Debug, thiserror::Error)]
+pub enum DiscretizerError {
+    /// A strategy whose bin count is beyond [`MAX_BINS`].
+    #[error("{what} would make {bins} bins; at most {MAX_BINS} per observation")]
+    TooManyBins {
+        /// The strategy (`equal-width binning`, ...).
+        what: &'static str,
+        bins: f64,
+    },
+    #[error("bin edges must be finite, got {edges:?}")]
+    EdgesNotFinite { edges: Vec<f64> },
+    #[error("bin edges must be strictly increasing, got {edges:?}")]
+    EdgesNotIncreasing { edges: Vec<f64> },
+    #[error("equal-width bins need n >= 1 and finite lo < hi, got n = {n}, [{lo}, {hi}]")]
+    EqualWidth { n: usize, lo: f64, hi: f64 },
+    #[error("{what} needs at least 2 finite historical samples, got {samples}")]
+    TooFewSamples { what: &'static str, samples: usize },
+    #[error("{what}: all historical samples equal {value}")]
+    ConstantSamples { what: &'static str, value: f64 },
+    #[error("Freedman-Diaconis binning: historical data has zero interquartile range")]
+    ZeroInterquartileRange,
+    #[error("quantile step q must be in (0, 1), got {q}")]
+    QuantileStep { q: f64 },
+    #[error(
+        "reference-edge bins need n >= 2 and a finite reference, got n = {n}, reference {reference}"
+    )]
+    ReferenceEdge { n: usize, reference: f64 },
+    /// An observation given an empty list of bin sets.
+    #[error("`{observation}` has no bins")]
+    NoBins { observation: String },
+    /// Per-level bins whose reference is not an earlier observation with
+    /// one level per bin set.
+    #[error(
+        "`{observation}`: its reference must be an earlier observation with one level per bin set"
+    )]
+    BadReference { observation: String },
+    #[error("`{observation}` has no levels")]
+    NoLevels { observation: String },
+}
+
+/// Not `#[from]`: [`AgentError::Discretizer`] says what happened with the
+/// `DiscretizerError`'s own text, it is not a cause.
+impl From<DiscretizerError> for AgentError {
+    fn from(e: DiscretizerError) -> Self {
+        AgentError::Discretizer(e)
+    }
 }
 
 /// The problems, `; `-separated.
@@ -170,5 +223,49 @@ mod tests {
             assert!(error_text::chain(e).ends_with(": permission denied"), "{e}");
         }
         assert_eq!(error_text::chain(&errors[1]), "q.csv: permission denied");
+    }
+
+    #[test]
+    fn discretizer_errors_are_variants_that_carry_the_offending_values() {
+        let e = crate::EdgeBins::new(vec![1.0, 0.5]).unwrap_err();
+        assert!(
+            matches!(&e, AgentError::Discretizer(DiscretizerError::EdgesNotIncreasing { edges })
+                if edges == &[1.0, 0.5]),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "discretizer: bin edges must be strictly increasing, got [1.0, 0.5]"
+        );
+        let e = crate::QuantileBins { q: 0.1 }.build(&[2.0; 5]).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                AgentError::Discretizer(DiscretizerError::ConstantSamples { what: "quantile binning", value })
+                    if *value == 2.0
+            ),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "discretizer: quantile binning: all historical samples equal 2"
+        );
+        let e = crate::EqualWidthBins {
+            lo: 0.0,
+            hi: 1.0,
+            n: MAX_BINS + 1,
+        }
+        .build()
+        .unwrap_err();
+        assert!(
+            matches!(&e, AgentError::Discretizer(DiscretizerError::TooManyBins { bins, .. })
+                if *bins == (MAX_BINS + 1) as f64),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string().contains(&format!("at most {MAX_BINS}")),
+            "{e}"
+        );
+        assert_eq!(error_text::repeated_cause(&e), None);
     }
 }

@@ -80,12 +80,12 @@ pub use discretize::{
     ObservationDigit, QuantileBins, ReferenceEdgeBins, StateEncoder,
 };
 pub use env::{Compiled, Env, StepResult, Trajectory};
-pub use error::AgentError;
+pub use error::{AgentError, DiscretizerError};
 pub use experiment::{
     run_baseline_env, run_constant, run_q_learning, run_sweep_env, run_train_env, CompetingSummary,
     ConfigFile, ConstantRun, KStats, NoProgress, Progress, RepeatSummary, RunContext,
-    SimulatorFactory, SweepSummary, TrainSummary, ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES,
-    QTABLE_ENTRY_BYTES,
+    SimulatorFactory, SizeError, SweepSummary, TrainSummary, ALLOCATABLE_QTABLE_ENTRIES,
+    MAX_QTABLE_ENTRIES, QTABLE_ENTRY_BYTES,
 };
 pub use output::EpisodeRecord;
 pub use qlearn::{DecayEvery, QLearner, QLearnerConfig};

@@ -100,9 +100,10 @@ impl QLearner {
             .checked_mul(n_actions)
             .filter(|&n| n > 0 && n <= isize::MAX as usize / 8)
             .ok_or_else(|| {
-                AgentError::TooLarge(format!(
-                    "a Q table of {n_states} states x {n_actions} actions cannot be allocated"
-                ))
+                AgentError::from(crate::experiment::SizeError::QTableStates {
+                    n_states,
+                    n_actions,
+                })
             })?;
         Ok(QLearner {
             n_states,

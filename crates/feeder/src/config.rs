@@ -159,24 +159,18 @@ impl TrainConfig {
         self.test_env().validate()?;
         self.qlearning.validate()?;
         if self.repeats == 0 || self.train_episodes == 0 || self.test_episodes == 0 {
-            return Err(FeederError::InvalidSettings(
-                "repeats, train_episodes and test_episodes must be >= 1".into(),
-            ));
+            return Err(FeederError::NoEpisodes);
         }
         let needs_ca = self.binning.needs_history()
             && matches!(self.history, HistorySource::CompetingApproach);
         if (self.competing.enabled || needs_ca)
             && (self.competing.ks.is_empty() || self.competing.select_episodes == 0)
         {
-            return Err(FeederError::InvalidSettings(
-                "competing approach needs non-empty ks and select_episodes >= 1".into(),
-            ));
+            return Err(FeederError::NoCompetingRuns);
         }
         if let HistorySource::QLearning { episodes: 0 } = self.history {
             if self.binning.needs_history() {
-                return Err(FeederError::InvalidSettings(
-                    "history.episodes must be >= 1".into(),
-                ));
+                return Err(FeederError::NoHistoryEpisodes);
             }
         }
         Ok(())

@@ -186,66 +186,55 @@ impl EnvConfig {
     }
 
     pub fn validate(&self) -> Result<(), FeederError> {
-        let bad = |m: String| Err(FeederError::InvalidSettings(m));
+        let out_of_range = |key, allowed, got| Err(FeederError::OutOfRange { key, allowed, got });
         if !(self.dt > 0.0 && self.dt.is_finite()) {
-            return bad(format!("env.dt must be > 0, got {}", self.dt));
+            return out_of_range("env.dt", "> 0", self.dt);
         }
         if !(self.t_start >= 0.0 && self.t_start.is_finite()) {
-            return bad(format!("env.t_start must be >= 0, got {}", self.t_start));
+            return out_of_range("env.t_start", ">= 0", self.t_start);
         }
         if !(self.length > 0.0 && self.length.is_finite()) {
-            return bad(format!("env.length must be > 0, got {}", self.length));
+            return out_of_range("env.length", "> 0", self.length);
         }
         let n = self.length / self.dt;
         if (n - n.round()).abs() > 1e-9 * n.max(1.0) {
-            return bad(format!(
-                "env.length ({}) must be a whole number of control steps dt ({})",
-                self.length, self.dt
-            ));
+            return Err(FeederError::LengthNotWholeSteps {
+                length: self.length,
+                dt: self.dt,
+            });
         }
         if self.actions.is_empty() || self.actions.iter().any(|k| !k.is_finite()) {
-            return bad(format!(
-                "env.actions must be a non-empty list of finite gains, got {:?}",
-                self.actions
-            ));
+            return Err(FeederError::Actions {
+                actions: self.actions.clone(),
+            });
         }
         let levels = self.rpl.levels();
         if levels.iter().any(|l| !l.is_finite()) {
-            return bad(format!("env.rpl levels must be finite, got {levels:?}"));
+            return Err(FeederError::RplNotFinite { levels });
         }
         if let RplProfile::StepDown { high, low } = self.rpl {
             if high == low {
-                return bad("env.rpl step_down needs high != low (use constant)".into());
+                return Err(FeederError::RplStepDownFlat);
             }
         }
-        if let Some(l) = levels.iter().find(|l| **l < 0.0) {
-            return bad(format!(
-                "env.rpl: a reference power cannot be negative, got {l} p.u. (levels {levels:?})"
-            ));
+        if let Some(&level) = levels.iter().find(|l| **l < 0.0) {
+            return Err(FeederError::RplNegative { level, levels });
         }
         if let InitialTemperatures::Constant(x) = self.initial_temperatures {
             if !x.is_finite() {
-                return bad(format!(
-                    "env.initial_temperatures.constant must be finite, got {x}"
-                ));
+                return out_of_range("env.initial_temperatures.constant", "finite", x);
             }
         }
         if let Some(every) = self.u_redraw_every {
             if self.init != InitMode::Stochastic {
-                return bad(
-                    "env.u_redraw_every needs env.init = \"stochastic\" (there is no u to re-draw)"
-                        .into(),
-                );
+                return Err(FeederError::RedrawNeedsStochastic);
             }
             let n = every / self.dt;
             if !(every > 0.0 && every.is_finite())
                 || n.round() < 1.0
                 || (n - n.round()).abs() > 1e-9 * n.max(1.0)
             {
-                return bad(format!(
-                    "env.u_redraw_every ({every}) must be a positive whole number of control steps dt ({})",
-                    self.dt
-                ));
+                return Err(FeederError::RedrawNotWholeSteps { every, dt: self.dt });
             }
         }
         self.validate_physics()
@@ -266,17 +255,15 @@ impl EnvConfig {
                 // Names the feeder does not know are the simulator's to
                 // report (with suggestions); only values matter here.
                 if !matches!(e, tcl_model::BackendError::UnknownParameter { .. }) {
-                    return Err(FeederError::InvalidSettings(format!(
-                        "env.parameters.{name}: {e}"
-                    )));
+                    return Err(FeederError::Parameter {
+                        name: name.to_string(),
+                        source: e,
+                    });
                 }
             }
         }
-        p.validate().map_err(|e| {
-            FeederError::InvalidSettings(format!(
-                "env: the feeder's parameters make no physical sense: {e}"
-            ))
-        })
+        p.validate()
+            .map_err(|source| FeederError::Unphysical { source })
     }
 
     /// The backend parameters that realise the RPL profile over the window.
@@ -406,9 +393,7 @@ impl EnvConfig {
     ) -> Result<EnvSpec, FeederError> {
         self.validate()?;
         if n_tcl == 0 {
-            return Err(FeederError::InvalidSettings(
-                "the feeder settings need a feeder with at least one TCL".into(),
-            ));
+            return Err(FeederError::NoTcl);
         }
         let factor = tcl_factor(n_tcl);
         let scale = |x: f64| if n_tcl == PAPER_TCLS { x } else { x * factor };
@@ -536,8 +521,59 @@ mod tests {
         );
     }
 
+    /// The refusal as the CLI and Python print it (with its cause).
     fn refused(cfg: EnvConfig) -> String {
-        cfg.validate().unwrap_err().to_string()
+        error_text::chain(&cfg.validate().unwrap_err())
+    }
+
+    #[test]
+    fn refusals_are_variants_that_name_the_key_and_value_and_say_why_once() {
+        let with = |name: &str, value: f64| EnvConfig {
+            parameters: BTreeMap::from([(name.to_string(), value)]),
+            ..EnvConfig::default()
+        };
+        let e = EnvConfig {
+            dt: -1.0,
+            ..EnvConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            matches!(e, FeederError::OutOfRange { key: "env.dt", allowed: "> 0", got } if got == -1.0),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "invalid configuration: env.dt must be > 0, got -1"
+        );
+        let e = EnvConfig {
+            length: 7.5,
+            ..EnvConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            matches!(e, FeederError::LengthNotWholeSteps { length, .. } if length == 7.5),
+            "{e:?}"
+        );
+        let bad_value = with("C", f64::NAN).validate().unwrap_err();
+        assert!(
+            matches!(&bad_value, FeederError::Parameter { name, .. } if name == "C"),
+            "{bad_value:?}"
+        );
+        let unphysical = with("C", -2.0).validate().unwrap_err();
+        assert!(
+            matches!(unphysical, FeederError::Unphysical { .. }),
+            "{unphysical:?}"
+        );
+        for e in [&bad_value, &unphysical] {
+            assert_eq!(error_text::repeated_cause(e), None, "{e}");
+            assert!(error_text::chain(e).len() > e.to_string().len(), "{e}");
+        }
+        let e = EnvConfig::default()
+            .to_spec_for(0, &Binning::default(), 0)
+            .unwrap_err();
+        assert!(matches!(e, FeederError::NoTcl), "{e:?}");
     }
 
     #[test]

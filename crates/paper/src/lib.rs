@@ -78,8 +78,8 @@ pub enum PaperError {
     #[error("experiment {experiment}: {what}")]
     MissingResult { experiment: String, what: String },
     /// The plan could not be serialised (a bug, reported rather than hidden).
-    #[error("configuration: {0}")]
-    Config(String),
+    #[error("configuration")]
+    Config(#[source] toml::ser::Error),
     /// The report was written but is incomplete.
     #[error("report {path} is incomplete:\n  {}", problems.join("\n  "))]
     ReportCheck { path: String, problems: Vec<String> },
@@ -182,5 +182,15 @@ mod tests {
             error_text::chain(&e),
             "experiment table1: simulator: no FMU"
         );
+    }
+
+    #[test]
+    fn a_plan_that_cannot_be_serialised_says_why_once() {
+        // A bare number is no TOML document.
+        let cause = toml::to_string(&1u8).unwrap_err();
+        let why = cause.to_string();
+        let e = PaperError::Config(cause);
+        assert_eq!(error_text::repeated_cause(&e), None);
+        assert_eq!(error_text::chain(&e), format!("configuration: {why}"));
     }
 }

@@ -278,9 +278,7 @@ pub(crate) fn reproduce(
 ) -> Result<ReproduceSummary, PaperError> {
     let t0 = Instant::now();
     let plan = Plan::new(opts.seed, opts.quick);
-    let plan_toml = plan
-        .to_toml()
-        .map_err(|e| PaperError::Config(e.to_string()))?;
+    let plan_toml = plan.to_toml().map_err(PaperError::Config)?;
     // The top directory is a run of its own (fingerprint, lock); each
     // experiment's subdirectory is another, opened by the agent crate.
     let fingerprint = run_dir::Fingerprint {

@@ -28,8 +28,8 @@ use crate::output;
 use crate::stats::Stats;
 
 pub use size::{
-    ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES, MAX_STEPS_PER_EPISODE, MAX_TOTAL_STEPS,
-    MAX_TRAJECTORY_BYTES, QTABLE_ENTRY_BYTES,
+    SizeError, ALLOCATABLE_QTABLE_ENTRIES, MAX_QTABLE_ENTRIES, MAX_STEPS_PER_EPISODE,
+    MAX_TOTAL_STEPS, MAX_TRAJECTORY_BYTES, QTABLE_ENTRY_BYTES,
 };
 pub use sweep::{run_baseline_env, run_constant, run_sweep_env, ConstantRun};
 pub use train::{run_q_learning, run_train_env};

@@ -5,6 +5,85 @@
 
 use crate::error::AgentError;
 
+/// A run, a Q table or a state space too big to run or to count; every
+/// variant says how big it is and what to change.
+#[derive(Debug, thiserror::Error)]
+pub enum SizeError {
+    /// A Q table beyond what can be allocated at all (`--force` or not).
+    #[error(
+        "a Q table of {} entries (states x actions) cannot be allocated: reduce the \
+         observations' bins or levels, or the actions",
+        entries_text(*entries)
+    )]
+    QTableUnallocatable {
+        /// `None`: more than can be counted.
+        entries: Option<u64>,
+    },
+    /// A Q table beyond [`MAX_QTABLE_ENTRIES`], run only with `--force`.
+    #[error(
+        "a Q table of {entries} entries (states x actions) needs {} for each of {agents} \
+         agent(s); the limit is {MAX_QTABLE_ENTRIES:.0e} entries: reduce the observations' \
+         bins or levels, or the actions, or pass --force to run it anyway",
+        human_bytes(entries.saturating_mul(QTABLE_ENTRY_BYTES))
+    )]
+    QTableOverLimit { entries: u64, agents: u64 },
+    /// A run beyond the step or memory limits, run only with `--force`.
+    #[error(
+        "this {label} would simulate {episodes} episode(s) of up to {steps_per_episode} steps \
+         ({:.3e} steps in all) and hold about {} in memory (trajectories of {workers} \
+         worker(s){}); the limits are {MAX_STEPS_PER_EPISODE:.0e} steps per episode, \
+         {MAX_TOTAL_STEPS:.0e} steps in all and {}: check the step (env.dt, time.step), the \
+         episode length and the bins, or pass --force to run it anyway",
+        *total_steps as f64,
+        human_bytes(*memory),
+        tables_text(*q_tables, *q_table_entries),
+        human_bytes(MAX_TRAJECTORY_BYTES)
+    )]
+    RunOverLimit {
+        /// What runs: `baseline`, `training run`, ...
+        label: String,
+        episodes: u64,
+        steps_per_episode: u64,
+        total_steps: u64,
+        /// Bytes held at once.
+        memory: u64,
+        workers: u64,
+        /// Q tables held until the run ends (0: no tabular agent).
+        q_tables: u64,
+        /// Entries of each (`None`: more than can be counted).
+        q_table_entries: Option<u64>,
+    },
+    /// A Q table whose entry count overflows.
+    #[error("a Q table of {n_states} states x {n_actions} actions cannot be allocated")]
+    QTableStates { n_states: usize, n_actions: usize },
+    /// Observations whose state count overflows.
+    #[error(
+        "the observations make {} states: too many to count",
+        radices.iter().map(usize::to_string).collect::<Vec<_>>().join(" x ")
+    )]
+    StateCount {
+        /// The number of values of each observation.
+        radices: Vec<usize>,
+    },
+}
+
+/// `entries` as a number, or `more than 2^64`.
+fn entries_text(entries: Option<u64>) -> String {
+    entries.map_or("more than 2^64".into(), |e| e.to_string())
+}
+
+/// ` and N Q table(s) of E entries`, or nothing without a tabular agent.
+fn tables_text(q_tables: u64, entries: Option<u64>) -> String {
+    if q_tables > 0 {
+        format!(
+            " and {q_tables} Q table(s) of {} entries",
+            entries_text(entries)
+        )
+    } else {
+        String::new()
+    }
+}
+
 /// Steps of one episode (warm-up included) beyond which a run is refused.
 pub const MAX_STEPS_PER_EPISODE: u64 = 100_000_000;
 /// Steps of the whole run beyond which it is refused.
@@ -43,33 +122,24 @@ impl Tables {
             .saturating_mul(self.agents)
     }
 
-    fn entries_text(&self) -> String {
-        self.entries
-            .map_or("more than 2^64".into(), |e| e.to_string())
-    }
-
     /// Refuse tables that cannot exist at all (whatever `force` says) and
     /// absurd ones unless `force`.
     pub fn check(&self, force: bool) -> Result<(), AgentError> {
         let entries = self.entries.unwrap_or(u64::MAX);
         if entries > ALLOCATABLE_QTABLE_ENTRIES {
-            return Err(AgentError::TooLarge(format!(
-                "a Q table of {} entries (states x actions) cannot be allocated: reduce the \
-                 observations' bins or levels, or the actions",
-                self.entries_text()
-            )));
+            return Err(SizeError::QTableUnallocatable {
+                entries: self.entries,
+            }
+            .into());
         }
         if force || entries <= MAX_QTABLE_ENTRIES {
             return Ok(());
         }
-        Err(AgentError::TooLarge(format!(
-            "a Q table of {} entries (states x actions) needs {} for each of {} agent(s); \
-             the limit is {MAX_QTABLE_ENTRIES:.0e} entries: reduce the observations' bins or \
-             levels, or the actions, or pass --force to run it anyway",
-            self.entries_text(),
-            human_bytes(entries.saturating_mul(QTABLE_ENTRY_BYTES)),
-            self.agents
-        )))
+        Err(SizeError::QTableOverLimit {
+            entries,
+            agents: self.agents,
+        }
+        .into())
     }
 }
 
@@ -110,28 +180,17 @@ impl RunSize {
         {
             return Ok(());
         }
-        let tables = if self.tables.agents > 0 {
-            format!(
-                " and {} Q table(s) of {} entries",
-                self.tables.agents,
-                self.tables.entries_text()
-            )
-        } else {
-            String::new()
-        };
-        Err(AgentError::TooLarge(format!(
-            "this {label} would simulate {} episode(s) of up to {} steps ({:.3e} steps in \
-             all) and hold about {} in memory (trajectories of {} worker(s){tables}); the \
-             limits are {MAX_STEPS_PER_EPISODE:.0e} steps per episode, {MAX_TOTAL_STEPS:.0e} \
-             steps in all and {}: check the step (env.dt, time.step), the episode length and \
-             the bins, or pass --force to run it anyway",
-            self.episodes,
-            self.steps_per_episode,
-            total as f64,
-            human_bytes(memory),
-            self.threads.max(1),
-            human_bytes(MAX_TRAJECTORY_BYTES),
-        )))
+        Err(SizeError::RunOverLimit {
+            label: label.to_string(),
+            episodes: self.episodes,
+            steps_per_episode: self.steps_per_episode,
+            total_steps: total,
+            memory,
+            workers: self.threads.max(1),
+            q_tables: self.tables.agents,
+            q_table_entries: self.tables.entries,
+        }
+        .into())
     }
 }
 
@@ -199,7 +258,22 @@ mod tests {
             threads: 2,
             tables: Tables::NONE,
         };
-        let e = size.check("baseline", false).unwrap_err().to_string();
+        let e = size.check("baseline", false).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                AgentError::TooLarge(SizeError::RunOverLimit {
+                    episodes: 4,
+                    steps_per_episode: 200_000_000_000,
+                    total_steps: 800_000_000_000,
+                    workers: 2,
+                    q_tables: 0,
+                    ..
+                })
+            ),
+            "{e:?}"
+        );
+        let e = e.to_string();
         assert!(
             e.contains("4 episode(s) of up to 200000000000 steps"),
             "{e}"
@@ -226,10 +300,15 @@ mod tests {
         };
         run(Some(20_000), 5).check("training run", false).unwrap();
         // 4 observations x 100,000 bins x 2 actions: more than 2^64
-        let e = run(None, 5)
-            .check("training run", true)
-            .unwrap_err()
-            .to_string();
+        let e = run(None, 5).check("training run", true).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                AgentError::TooLarge(SizeError::QTableUnallocatable { entries: None })
+            ),
+            "{e:?}"
+        );
+        let e = e.to_string();
         assert!(
             e.contains("more than 2^64") && e.contains("cannot be allocated"),
             "{e}"
@@ -240,7 +319,18 @@ mod tests {
         assert!(e.to_string().contains("cannot be allocated"), "{e}");
         // 1e9 bins x 2 actions: refused with its memory unless forced
         let big = run(Some(2_000_000_000), 5);
-        let e = big.check("training run", false).unwrap_err().to_string();
+        let e = big.check("training run", false).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                AgentError::TooLarge(SizeError::QTableOverLimit {
+                    entries: 2_000_000_000,
+                    agents: 5
+                })
+            ),
+            "{e:?}"
+        );
+        let e = e.to_string();
         assert!(
             e.contains("2000000000 entries") && e.contains("29.8 GiB"),
             "{e}"
