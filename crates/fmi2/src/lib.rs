@@ -143,7 +143,7 @@ pub use model_description::{
 pub use simulation::{declared_interfaces, default_interface};
 pub use simulation::{
     CsvRecorder, Recorder, SimulationEnd, SimulationError, SimulationPlan, SimulationResult,
-    SimulationSpec, SimulationSummary,
+    SimulationSpec, SimulationSummary, TimeGrid,
 };
 pub use stepper::Stepper;
 pub use validate::{smoke_test, smoke_test_fmu, validate_fmu, SmokeCall, SmokeTest};

@@ -43,6 +43,57 @@ pub struct TimeGrid {
 }
 
 impl TimeGrid {
+    /// The points from `start` to `stop` (after it) every `step` (> 0),
+    /// any step size passed as is. A span within [`TIME_TOLERANCE`]
+    /// (relative) of a whole multiple of `step` ends on that multiple;
+    /// otherwise the last step is shorter and ends at `stop`.
+    pub fn new(start: f64, stop: f64, step: f64) -> Result<Self, SimulationError> {
+        Ok(Self::uniform(start, stop, step)?.0)
+    }
+
+    /// [`TimeGrid::new`], and whether the span is a whole multiple of `step`.
+    fn uniform(start: f64, stop: f64, step: f64) -> Result<(Self, bool), SimulationError> {
+        let invalid = |m: String| Err(SimulationError::InvalidOptions(m));
+        if !start.is_finite() || !stop.is_finite() || stop <= start {
+            return invalid(format!(
+                "the stop time ({stop}) must be a finite number after the start time ({start})"
+            ));
+        }
+        if !(step.is_finite() && step > 0.0) {
+            return invalid(format!(
+                "the step size must be a positive number, not {step}"
+            ));
+        }
+        let span = stop - start;
+        // Below this the points start + i * step cannot be told apart.
+        let resolution = 8.0 * f64::EPSILON * start.abs().max(stop.abs());
+        if step <= resolution {
+            return invalid(format!(
+                "the step size {step} is below the time resolution ({resolution:e}) at t = {stop}"
+            ));
+        }
+        let ratio = span / step;
+        if ratio > 2f64.powi(52) {
+            return invalid(format!(
+                "{ratio:e} steps of {step} from {start} to {stop} are more than can be counted"
+            ));
+        }
+        let nearest = ratio.round();
+        let whole = (ratio - nearest).abs() <= TIME_TOLERANCE * ratio.max(1.0);
+        let n_steps = if whole { nearest } else { ratio.ceil() } as u64;
+        let n_steps = n_steps.max(1);
+        Ok((
+            TimeGrid {
+                start,
+                stop,
+                step,
+                n_steps,
+                fixed_step: false,
+            },
+            whole,
+        ))
+    }
+
     /// Communication point `i`.
     #[inline]
     pub fn point(&self, i: u64) -> f64 {
@@ -497,23 +548,7 @@ fn time_grid(
             "the step size must be a positive number, not {step}"
         ));
     }
-    // Below this the points start + i * step cannot be told apart.
-    let resolution = 8.0 * f64::EPSILON * start.abs().max(stop.abs());
-    if step <= resolution {
-        return invalid(format!(
-            "the step size {step} is below the time resolution ({resolution:e}) at t = {stop}"
-        ));
-    }
-    let ratio = span / step;
-    if ratio > 2f64.powi(52) {
-        return invalid(format!(
-            "{ratio:e} steps of {step} from {start} to {stop} are more than can be counted"
-        ));
-    }
-    let nearest = ratio.round();
-    let whole = (ratio - nearest).abs() <= TIME_TOLERANCE * ratio.max(1.0);
-    let n_steps = if whole { nearest } else { ratio.ceil() } as u64;
-    let n_steps = n_steps.max(1);
+    let (grid, whole) = TimeGrid::uniform(start, stop, step)?;
     // Only a co-simulation FMU's own solver can be fixed-step; a Model
     // Exchange driver takes any step.
     let fixed_step = interface == Interface::CoSimulation
@@ -522,6 +557,7 @@ fn time_grid(
             .as_ref()
             .is_some_and(|cs| !cs.can_handle_variable_communication_step_size);
     if fixed_step && !whole {
+        let n_steps = grid.n_steps;
         let last = stop - (start + (n_steps - 1) as f64 * step);
         let below = start + (n_steps - 1) as f64 * step;
         let above = start + n_steps as f64 * step;
@@ -533,13 +569,7 @@ fn time_grid(
             stop_above: above,
         });
     }
-    Ok(TimeGrid {
-        start,
-        stop,
-        step,
-        n_steps,
-        fixed_step,
-    })
+    Ok(TimeGrid { fixed_step, ..grid })
 }
 
 fn record_every(grid: &TimeGrid, output_interval: Option<f64>) -> Result<u64, SimulationError> {
