@@ -2,12 +2,15 @@
 //! communication point.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use ::feeder::FmuBackend;
+use ::feeder::{FeederSimulator, Sample};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
+use fmu_simulator::FmuSimulator;
 use outfile::AtomicFile;
-use tcl_model::{Backend, BackendError, Feeder, FeederParams};
+use simulator::Simulator;
+use tcl_model::NativeFeeder;
 
 #[derive(Copy, Clone, Debug, PartialEq, Eq, ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -68,44 +71,6 @@ pub struct SimulateArgs {
     /// when the run completes).
     #[arg(long)]
     pub out: PathBuf,
-}
-
-/// A backend of either kind, with the extra read access `simulate` needs.
-pub enum AnyBackend {
-    Native(Box<Feeder>),
-    Fmu(Box<FmuBackend>),
-}
-
-impl AnyBackend {
-    /// The backend of `kind`; the native one with `n_tcl` TCLs (default 20).
-    pub fn open(kind: BackendKind, fmu: Option<&fmi2::Fmu>, n_tcl: Option<usize>) -> Result<Self> {
-        if n_tcl.is_some() && kind == BackendKind::Fmu {
-            bail!("--tcls is for the native backend; the FMU backend takes its number of TCLs from the FMU (export one with --param n=...)");
-        }
-        Ok(match kind {
-            BackendKind::Native => AnyBackend::Native(Box::new(Feeder::new(FeederParams::new(
-                n_tcl.unwrap_or(20),
-            )))),
-            BackendKind::Fmu => {
-                let fmu = fmu.context("the FMU backend needs an FMU")?;
-                AnyBackend::Fmu(Box::new(FmuBackend::new(fmu)?))
-            }
-        })
-    }
-
-    pub fn backend(&mut self) -> &mut dyn Backend {
-        match self {
-            AnyBackend::Native(b) => b.as_mut(),
-            AnyBackend::Fmu(b) => b.as_mut(),
-        }
-    }
-
-    fn temperatures(&mut self) -> Result<(Vec<f64>, Vec<bool>), BackendError> {
-        match self {
-            AnyBackend::Native(b) => Ok((b.theta().to_vec(), b.on().to_vec())),
-            AnyBackend::Fmu(b) => Ok((b.temperatures()?, b.switch_states()?)),
-        }
-    }
 }
 
 /// Zero-order-hold schedule of k_in: the second column of a CSV file whose
@@ -185,12 +150,31 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         }
         _ => None,
     };
-    let mut any = AnyBackend::open(args.backend, fmu.as_ref(), args.tcls.map(|n| n as usize))?;
-    if let AnyBackend::Native(feeder) = &mut any {
-        // Nothing here reads the switching events: kept, they would grow
-        // with the run's length (memory stays flat at any --stop).
-        feeder.record_events(false);
+    if args.tcls.is_some() && args.backend == BackendKind::Fmu {
+        bail!("--tcls is for the native backend; the FMU backend takes its number of TCLs from the FMU (export one with --param n=...)");
     }
+    match fmu {
+        None => {
+            let n = args.tcls.map_or(20, |n| n as usize);
+            simulate_on(FeederSimulator::new(NativeFeeder::new(n))?, args, &schedule)
+        }
+        Some(fmu) => {
+            let sim = FmuSimulator::with_interface(
+                Arc::new(fmu),
+                Some(fmi2::Interface::CoSimulation),
+                Default::default(),
+            )?;
+            simulate_on(FeederSimulator::new(sim)?, args, &schedule)
+        }
+    }
+}
+
+/// The run of `args` on `feeder`, streamed into `--out`.
+fn simulate_on<S: Simulator>(
+    mut feeder: FeederSimulator<S>,
+    args: &SimulateArgs,
+    schedule: &KSchedule,
+) -> Result<()> {
     for (name, value) in &args.set {
         let v: f64 = match value.as_str() {
             "true" => 1.0,
@@ -201,11 +185,11 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
                 .filter(|x: &f64| x.is_finite())
                 .with_context(|| format!("--set {name}={value}: not a finite number"))?,
         };
-        any.backend().set_parameter(name, v)?;
+        feeder.set_parameter(name, v)?;
     }
     let seed = if args.stochastic { args.seed } else { None };
-    any.backend().reset(seed)?;
-    let n = any.backend().n_tcl();
+    feeder.reset(seed)?;
+    let n = feeder.n_tcl();
 
     let mut header = vec![
         "time".to_string(),
@@ -217,44 +201,47 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         header.extend((1..=n).map(|i| format!("theta_{i}")));
         header.extend((1..=n).map(|i| format!("on_{i}")));
     }
-    // Saturating: a span of 1e300 steps is still refused, not wrapped.
-    let n_steps = (args.stop / args.step - 1e-9).ceil() as u64;
+    let grid = fmi2::TimeGrid::new(0.0, args.stop, args.step);
+    // A span too long for its step is first refused as the size it means
+    // (saturating: 1e300 steps are still counted as many, not wrapped).
+    let steps = grid
+        .as_ref()
+        .map_or((args.stop / args.step).ceil() as u64, |g| g.n_steps);
     crate::run_size::check(
         &crate::run_size::RunSize {
             start: 0.0,
             stop: args.stop,
             step: args.step,
-            steps: n_steps,
-            rows: n_steps.saturating_add(1),
+            steps,
+            rows: steps.saturating_add(1),
             columns: header.len() as u64 - 1,
         },
         args.force,
         "--stop",
         "--step",
     )?;
+    let grid = grid?;
     let mut writer = csv::Writer::from_writer(AtomicFile::create(&args.out)?);
     writer.write_record(&header)?;
-    let mut t = 0.0;
-    for i in 0..=n_steps {
-        let y = any.backend().outputs()?;
-        let mut row = vec![fmt(t), fmt(y.p_total), fmt(y.p_ref), fmt(y.v)];
-        if args.with_temperatures {
-            let (theta, on) = any.temperatures()?;
-            row.extend(theta.iter().map(|x| fmt(*x)));
-            row.extend(on.iter().map(|b| u8::from(*b).to_string()));
-        }
-        writer
-            .write_record(&row)
-            .with_context(|| format!("writing {}", args.out.display()))?;
-        if i == n_steps {
-            break;
-        }
-        let h = args.step.min(args.stop - t);
-        any.backend().set_k(schedule.at(t))?;
-        any.backend().advance(h)?;
-        t = args.step * (i + 1) as f64;
-        t = t.min(args.stop);
-    }
+    let mut row = Vec::with_capacity(header.len());
+    ::feeder::simulate(
+        &mut feeder,
+        &grid,
+        |t| schedule.at(t),
+        args.with_temperatures,
+        |sample: Sample<'_>| -> Result<()> {
+            let y = sample.outputs;
+            row.clear();
+            row.extend([fmt(sample.time), fmt(y.p_total), fmt(y.p_ref), fmt(y.v)]);
+            if let Some((theta, on)) = sample.tcls {
+                row.extend(theta.iter().map(|x| fmt(*x)));
+                row.extend(on.iter().map(|b| u8::from(*b).to_string()));
+            }
+            writer
+                .write_record(&row)
+                .with_context(|| format!("writing {}", args.out.display()))
+        },
+    )?;
     let file = writer
         .into_inner()
         .map_err(|e| anyhow::anyhow!("writing {}: {}", args.out.display(), e.error()))?;

@@ -1,20 +1,23 @@
-//! Per-step cost of the two backends: one 1 s communication step at k = 2
+//! Per-step cost of the feeder on either simulator (through
+//! [`feeder::FeederSimulator`]): one 1 s communication step at k = 2
 //! (the paper's control step), on the 20-TCL feeder.
 
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use feeder::FmuBackend;
-use tcl_model::{Backend, Feeder, FeederParams};
+use feeder::FeederSimulator;
+use fmu_simulator::FmuSimulator;
+use simulator::Simulator;
+use tcl_model::NativeFeeder;
 
-fn step_forever(backend: &mut dyn Backend, seed: &mut u64) {
+fn step_forever<S: Simulator>(feeder: &mut FeederSimulator<S>, seed: &mut u64) {
     // Restart every 200 s so the measured steps are the episodes' steps.
-    if backend.time() >= 200.0 {
+    if feeder.time() >= 200.0 {
         *seed += 1;
-        backend.reset(Some(*seed)).unwrap();
-        backend.set_k(2.0).unwrap();
+        feeder.reset(Some(*seed)).unwrap();
+        feeder.set_k(2.0).unwrap();
     }
-    backend.advance(1.0).unwrap();
+    feeder.step(1.0).unwrap();
 }
 
 fn backend_step(c: &mut Criterion) {
@@ -28,18 +31,18 @@ fn backend_step(c: &mut Criterion) {
         &fmu_codegen::BuildOptions::default(),
     )
     .unwrap();
-    let fmu = fmi2::Fmu::open(&fmu_path).unwrap();
+    let fmu = std::sync::Arc::new(fmi2::Fmu::open(&fmu_path).unwrap());
 
     let mut group = c.benchmark_group("backend_step");
-    let mut native = Feeder::new(FeederParams::default());
-    Backend::reset(&mut native, Some(0)).unwrap();
+    let mut native = FeederSimulator::new(NativeFeeder::new(20)).unwrap();
+    native.reset(Some(0)).unwrap();
     native.set_k(2.0).unwrap();
     let mut seed = 0;
     group.bench_function("native_1s_k2", |b| {
         b.iter(|| step_forever(&mut native, &mut seed))
     });
 
-    let mut fmu_backend = FmuBackend::new(&fmu).unwrap();
+    let mut fmu_backend = FeederSimulator::new(FmuSimulator::new(fmu).unwrap()).unwrap();
     fmu_backend.reset(Some(0)).unwrap();
     fmu_backend.set_k(2.0).unwrap();
     let mut seed = 0;

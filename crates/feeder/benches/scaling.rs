@@ -19,8 +19,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-use feeder::FmuBackend;
-use tcl_model::{Backend, Feeder, FeederParams};
+use feeder::FeederSimulator;
+use fmu_simulator::FmuSimulator;
+use tcl_model::{Feeder, FeederParams};
 
 const SEED: u64 = 7;
 const STOP: f64 = 200.0;
@@ -39,18 +40,41 @@ fn env_num<T: std::str::FromStr>(name: &str, default: T) -> T {
         .unwrap_or(default)
 }
 
-/// One episode from reset; returns its wall time in seconds.
-fn episode(backend: &mut dyn Backend, k: f64) -> f64 {
+/// One episode of the native model from reset; returns its wall time in seconds.
+fn native_episode(feeder: &mut Feeder, k: f64) -> f64 {
     let started = Instant::now();
-    backend.reset(Some(SEED)).unwrap();
-    backend.set_k(k).unwrap();
+    feeder.reset(Some(SEED)).unwrap();
+    feeder.set_k(k).unwrap();
     let mut t = 0.0;
     while t < STOP {
-        backend.advance(1.0).unwrap();
-        std::hint::black_box(backend.outputs().unwrap());
+        feeder.advance(1.0).unwrap();
+        std::hint::black_box(feeder.outputs());
         t += 1.0;
     }
     started.elapsed().as_secs_f64()
+}
+
+/// One episode of the FMU from reset, its switching events logged when
+/// `log_events`; returns its wall time in seconds and the events.
+fn fmu_episode(
+    feeder: &mut FeederSimulator<FmuSimulator>,
+    k: f64,
+    log_events: bool,
+) -> (f64, usize) {
+    let started = Instant::now();
+    feeder.reset(Some(SEED)).unwrap();
+    feeder.log_events(log_events).unwrap();
+    feeder.set_k(k).unwrap();
+    let (mut t, mut events) = (0.0, 0);
+    while t < STOP {
+        feeder.step(1.0).unwrap();
+        std::hint::black_box(feeder.outputs().unwrap());
+        if log_events {
+            events += feeder.take_events().unwrap().len();
+        }
+        t += 1.0;
+    }
+    (started.elapsed().as_secs_f64(), events)
 }
 
 fn median(mut xs: Vec<f64>) -> f64 {
@@ -92,7 +116,7 @@ fn main() {
     for &n in &sizes {
         let mut native = Feeder::new(FeederParams::new(n));
         native.record_events(true);
-        episode(&mut native, k);
+        native_episode(&mut native, k);
         let events = native.events().len();
         let work = native.work();
         native.record_events(false);
@@ -111,22 +135,21 @@ fn main() {
             )
             .unwrap();
             export_s = started.elapsed().as_secs_f64();
-            fmi2::Fmu::open(&path).unwrap()
+            std::sync::Arc::new(fmi2::Fmu::open(&path).unwrap())
         });
-        let mut fmu_backend = fmu.as_ref().map(|f| FmuBackend::new(f).unwrap());
+        let mut fmu_backend =
+            fmu.map(|f| FeederSimulator::new(FmuSimulator::new(f).unwrap()).unwrap());
         if let Some(b) = fmu_backend.as_mut() {
             // the FMU must switch as often (the parity tests check the times)
-            b.record_events(true);
-            episode(b, k);
-            assert_eq!(b.events().len(), events, "n = {n}: FMU and native events");
-            b.record_events(false);
+            let (_, fmu_events) = fmu_episode(b, k, true);
+            assert_eq!(fmu_events, events, "n = {n}: FMU and native events");
         }
 
         let (mut tn, mut tf) = (Vec::new(), Vec::new());
         for _ in 0..rounds {
-            tn.push(episode(&mut native, k));
+            tn.push(native_episode(&mut native, k));
             if let Some(b) = fmu_backend.as_mut() {
-                tf.push(episode(b, k));
+                tf.push(fmu_episode(b, k, false).0);
             }
         }
         let tcl_steps = (n as f64) * STOP;

@@ -265,7 +265,7 @@ impl EnvConfig {
             if let Err(e) = p.set(name, value) {
                 // Names the feeder does not know are the simulator's to
                 // report (with suggestions); only values matter here.
-                if !matches!(e, tcl_model::BackendError::UnknownParameter { .. }) {
+                if !matches!(e, tcl_model::ModelError::UnknownParameter { .. }) {
                     return Err(FeederError::InvalidSettings(format!(
                         "env.parameters.{name}: {e}"
                     )));

@@ -14,14 +14,16 @@
 //!   ...), each translated onto an [`agent::EnvSpec`].
 //! * [`run`]: those runs on agent's generic runners, with the settings as
 //!   the run's `config.toml`.
-//! * [`fmu_backend`]: the feeder FMU by its names, as a
-//!   [`tcl_model::Backend`] (`tclrl simulate`).
+//! * [`feeder_simulator`]: the feeder's names and protocol over any
+//!   [`simulator::Simulator`] of it (native or FMU), and [`simulate`]: a
+//!   run of it over a time grid (`tclrl simulate`).
 
 pub mod config;
 pub mod env_config;
 pub mod error;
-pub mod fmu_backend;
+pub mod feeder_simulator;
 pub mod run;
+pub mod simulate;
 
 pub use config::{
     paper_constant_ks, BaselineConfig, CompetingConfig, HistorySource, SweepConfig, TrainConfig,
@@ -31,5 +33,6 @@ pub use env_config::{
     FEEDER_ENV_TOML, PAPER_TCLS,
 };
 pub use error::FeederError;
-pub use fmu_backend::{FmuBackend, FmuBackendError};
+pub use feeder_simulator::{FeederSimulator, FeederSimulatorError};
 pub use run::{feeder_size, run_baseline, run_sweep, run_train};
+pub use simulate::{simulate, Sample};

@@ -6,10 +6,13 @@
 
 mod common;
 
-use feeder::FmuBackend;
+use std::sync::Arc;
+
+use feeder::FeederSimulator;
+use fmu_simulator::FmuSimulator;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tcl_model::{Backend, Feeder, FeederParams, SwitchEvent};
+use tcl_model::{NativeFeeder, SwitchEvent};
 
 const K_LEVELS: [f64; 6] = [0.0, 0.1, 0.5, 1.0, 2.0, 7.0];
 const MAX_DP: f64 = 1e-6;
@@ -81,46 +84,43 @@ fn run_pair_with(case: Case, seed: u64, settings: &[(String, f64)]) -> Discrepan
         step_down,
         u_redraw_every,
     } = case;
-    let fmu = fmi2::Fmu::open(common::fmu_of(class, n as i64)).expect("open FMU");
-    let mut a = FmuBackend::new(&fmu).expect("FMU backend");
+    let fmu = Arc::new(fmi2::Fmu::open(common::fmu_of(class, n as i64)).expect("open FMU"));
+    let mut a = FeederSimulator::new(FmuSimulator::new(fmu).expect("instantiate the FMU"))
+        .expect("a feeder FMU");
     assert_eq!(a.n_tcl(), n);
-    a.record_events(true);
-    let mut b = Feeder::new(FeederParams::new(n));
-    b.record_events(true);
+    let mut b = FeederSimulator::new(NativeFeeder::new(n)).unwrap();
+    b.simulator_mut().record_events(true);
     if step_down {
         // the paper's 1.4 -> 1.1 for 20 TCLs, scaled with n
         let scale = n as f64 / 20.0;
-        for backend in [&mut a as &mut dyn Backend, &mut b as &mut dyn Backend] {
-            backend.set_parameter("P_ref_height", 1.1 * scale).unwrap();
-            backend.set_parameter("P_ref_step", 0.3 * scale).unwrap();
-            backend.set_parameter("t_ref_step", stop / 2.0).unwrap();
+        for (name, value) in [
+            ("P_ref_height", 1.1 * scale),
+            ("P_ref_step", 0.3 * scale),
+            ("t_ref_step", stop / 2.0),
+        ] {
+            a.set_parameter(name, value).unwrap();
+            b.set_parameter(name, value).unwrap();
         }
     }
-    for backend in [&mut a as &mut dyn Backend, &mut b as &mut dyn Backend] {
-        for (name, value) in settings {
-            backend.set_parameter(name, *value).unwrap();
-        }
+    for (name, value) in settings {
+        a.set_parameter(name, *value).unwrap();
+        b.set_parameter(name, *value).unwrap();
     }
     a.reset(Some(seed)).unwrap();
-    Backend::reset(&mut b, Some(seed)).unwrap();
+    a.log_events(true).unwrap();
+    b.reset(Some(seed)).unwrap();
 
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
     let schedule: Vec<f64> = (0..stop as usize)
         .map(|_| K_LEVELS[rng.gen_range(0..K_LEVELS.len())])
         .collect();
-    let vr_u: Vec<u32> = (1..=n)
-        .map(|i| {
-            fmu.variable(&format!("tcl[{i}].u"))
-                .unwrap()
-                .value_reference
-        })
-        .collect();
     let mut u_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7e_d4a3);
     let mut d = Discrepancy::default();
+    let mut fmu_events = Vec::new();
     let n_steps = (stop / step).round() as usize;
     for i in 0..=n_steps {
         let ya = a.outputs().unwrap();
-        let yb = Backend::outputs(&b).unwrap();
+        let yb = b.outputs().unwrap();
         d.dp = d.dp.max((ya.p_total - yb.p_total).abs());
         d.dv = d.dv.max((ya.v - yb.v).abs());
         d.v_lo = d.v_lo.min(yb.v);
@@ -133,19 +133,18 @@ fn run_pair_with(case: Case, seed: u64, settings: &[(String, f64)]) -> Discrepan
             let per = (every / step).round() as usize;
             if i > 0 && i % per == 0 {
                 let u: Vec<f64> = (0..n).map(|_| u_rng.gen::<f64>()).collect();
-                a.instance_mut().set_real(&vr_u, &u).unwrap();
-                for (j, &uj) in u.iter().enumerate() {
-                    b.set_u(j, uj).unwrap();
-                }
+                a.set_u(&u).unwrap();
+                b.set_u(&u).unwrap();
             }
         }
         let k = schedule[((i as f64 * step) as usize).min(schedule.len() - 1)];
         a.set_k(k).unwrap();
         b.set_k(k).unwrap();
-        a.advance(step).unwrap();
-        Backend::advance(&mut b, step).unwrap();
+        a.step(step).unwrap();
+        b.step(step).unwrap();
+        fmu_events.extend(a.take_events().unwrap());
     }
-    compare_events(a.events(), b.events(), seed, &mut d);
+    compare_events(&fmu_events, b.simulator().feeder().events(), seed, &mut d);
     d
 }
 
@@ -486,8 +485,8 @@ fn snapshot_resets_with_tunable_u_give_the_episodes_of_fmi2_reset() {
 
 #[test]
 fn unknown_parameter_names_are_rejected_with_a_hint() {
-    let fmu = fmi2::Fmu::open(common::feeder_fmu()).unwrap();
-    let mut a = FmuBackend::new(&fmu).unwrap();
+    let fmu = Arc::new(fmi2::Fmu::open(common::feeder_fmu()).unwrap());
+    let mut a = FeederSimulator::new(FmuSimulator::new(fmu).unwrap()).unwrap();
     let err = a.set_parameter("tcl[3].CC", 1.0).unwrap_err().to_string();
     assert!(
         err.contains("tcl[3].CC") && err.contains("tcl[3].C"),

@@ -1,9 +1,30 @@
 //! The feeder simulator: closed-form stepping from event to event (method and
 //! error bound in the crate docs).
 
-use crate::backend::{stochastic_u, Backend, BackendError, Outputs, SwitchEvent};
+use crate::error::ModelError;
+use crate::params::stochastic_u;
 use crate::params::FeederParams;
 use crate::voltage::{Regime, VoltageLaw, VoltagePiece, MAX_SERIES_TERMS};
+
+/// The feeder's outputs at a communication point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outputs {
+    /// Aggregate power of all TCLs (APL), p.u.
+    pub p_total: f64,
+    /// Reference power (RPL), p.u.
+    pub p_ref: f64,
+    /// Bus voltage, p.u.
+    pub v: f64,
+}
+
+/// A switching event: TCL `tcl` (1-based, as in the FMU names `tcl[1]..tcl[n]`)
+/// switched to `on` at `time`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SwitchEvent {
+    pub time: f64,
+    pub tcl: usize,
+    pub on: bool,
+}
 
 /// Crossings of different TCLs less than this many seconds apart are
 /// processed as one event (at the earliest of them, in TCL order).
@@ -236,7 +257,7 @@ impl Feeder {
     }
 
     /// Like [`Feeder::new`] but rejecting invalid parameters at once.
-    pub fn try_new(params: FeederParams) -> Result<Self, BackendError> {
+    pub fn try_new(params: FeederParams) -> Result<Self, ModelError> {
         params.validate()?;
         Ok(Self::new(params))
     }
@@ -254,7 +275,7 @@ impl Feeder {
 
     /// Restart at t = 0 with the current parameters and `k_in = 0`; with
     /// `Some(seed)` first draw every `u` from [`stochastic_u`]`(seed, n)`.
-    pub fn reset(&mut self, stochastic_seed: Option<u64>) -> Result<(), BackendError> {
+    pub fn reset(&mut self, stochastic_seed: Option<u64>) -> Result<(), ModelError> {
         if let Some(seed) = stochastic_seed {
             let n = self.params.n_tcl();
             for (t, u) in self.params.tcls.iter_mut().zip(stochastic_u(seed, n)) {
@@ -269,7 +290,7 @@ impl Feeder {
             Err(e) => {
                 let (name, value, reason) = invalid_parts(e);
                 self.invalid = Some((name.clone(), value, reason.clone()));
-                Err(BackendError::InvalidValue {
+                Err(ModelError::InvalidValue {
                     name,
                     value,
                     reason,
@@ -278,7 +299,7 @@ impl Feeder {
         }
     }
 
-    fn restart(&mut self) -> Result<(), BackendError> {
+    fn restart(&mut self) -> Result<(), ModelError> {
         self.params.validate()?;
         let p = &self.params;
         let n = p.n_tcl();
@@ -325,9 +346,9 @@ impl Feeder {
     /// temperature stays continuous). This is what a sample-and-hold noise
     /// source does (docs/model.md section 3, "re-drawn `u`"); unlike the
     /// other parameters, which wait for the next reset, `u` is tunable.
-    pub fn set_u(&mut self, i: usize, u: f64) -> Result<(), BackendError> {
+    pub fn set_u(&mut self, i: usize, u: f64) -> Result<(), ModelError> {
         let n = self.params.n_tcl();
-        let bad = |reason: String| BackendError::InvalidValue {
+        let bad = |reason: String| ModelError::InvalidValue {
             name: format!("tcl[{}].u", i + 1),
             value: u,
             reason,
@@ -359,9 +380,9 @@ impl Feeder {
     }
 
     /// Set the controller gain `k_in` (finite, >= 0) for the following steps.
-    pub fn set_k(&mut self, k: f64) -> Result<(), BackendError> {
+    pub fn set_k(&mut self, k: f64) -> Result<(), ModelError> {
         if !(k.is_finite() && k >= 0.0) {
-            return Err(BackendError::InvalidValue {
+            return Err(ModelError::InvalidValue {
                 name: "k_in".to_string(),
                 value: k,
                 reason: "the controller gain must be finite and >= 0".to_string(),
@@ -465,16 +486,16 @@ impl Feeder {
 
     /// Advance by `dt` (> 0) seconds, handling every switching event, the
     /// reference step and every clamp change of the controller on the way.
-    pub fn advance(&mut self, dt: f64) -> Result<(), BackendError> {
+    pub fn advance(&mut self, dt: f64) -> Result<(), ModelError> {
         if let Some((name, value, reason)) = &self.invalid {
-            return Err(BackendError::InvalidValue {
+            return Err(ModelError::InvalidValue {
                 name: name.clone(),
                 value: *value,
                 reason: reason.clone(),
             });
         }
         if !(dt > 0.0 && dt.is_finite()) {
-            return Err(BackendError::InvalidValue {
+            return Err(ModelError::InvalidValue {
                 name: "dt".to_string(),
                 value: dt,
                 reason: "the communication step must be positive".to_string(),
@@ -500,8 +521,8 @@ impl Feeder {
         Ok(())
     }
 
-    fn sim_error(&self, message: &str) -> BackendError {
-        BackendError::Simulation {
+    fn sim_error(&self, message: &str) -> ModelError {
+        ModelError::Simulation {
             time: self.t,
             message: message.to_string(),
         }
@@ -509,7 +530,7 @@ impl Feeder {
 
     /// One piece: from `self.t` to the first of step end, regime change,
     /// reference step and switching event.
-    fn piece(&mut self, t_end: f64) -> Result<(), BackendError> {
+    fn piece(&mut self, t_end: f64) -> Result<(), ModelError> {
         let law = VoltageLaw {
             kg: self.k * self.g_on,
             a: 1.0 + self.k * self.p_ref(),
@@ -832,9 +853,9 @@ impl Feeder {
 }
 
 /// The parts of a validation error, kept to report it again from `advance`.
-fn invalid_parts(e: BackendError) -> (String, f64, String) {
+fn invalid_parts(e: ModelError) -> (String, f64, String) {
     match e {
-        BackendError::InvalidValue {
+        ModelError::InvalidValue {
             name,
             value,
             reason,
@@ -859,36 +880,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-impl Backend for Feeder {
-    fn n_tcl(&self) -> usize {
-        self.params.n_tcl()
-    }
-
-    fn set_parameter(&mut self, name: &str, value: f64) -> Result<(), BackendError> {
-        self.params.set(name, value)
-    }
-
-    fn reset(&mut self, stochastic_seed: Option<u64>) -> Result<(), BackendError> {
-        Feeder::reset(self, stochastic_seed)
-    }
-
-    fn set_k(&mut self, k: f64) -> Result<(), BackendError> {
-        Feeder::set_k(self, k)
-    }
-
-    fn advance(&mut self, dt: f64) -> Result<(), BackendError> {
-        Feeder::advance(self, dt)
-    }
-
-    fn time(&self) -> f64 {
-        self.t
-    }
-
-    fn outputs(&self) -> Result<Outputs, BackendError> {
-        Ok(Feeder::outputs(self))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -901,7 +892,7 @@ mod tests {
             f.advance(1.0).unwrap();
         }
         assert!(!f.events().is_empty());
-        Backend::set_parameter(&mut f, "tcl3.theta_start", 20.1).unwrap();
+        f.params_mut().set("tcl3.theta_start", 20.1).unwrap();
         assert_eq!(f.theta().len(), 20);
         f.reset(None).unwrap();
         assert_eq!((f.time(), f.k(), f.outputs().v), (0.0, 0.0, 1.0));
@@ -925,7 +916,7 @@ mod tests {
                     ("T_v", 3.0),
                     ("R", 100.0),
                 ] {
-                    Backend::set_parameter(&mut a, name, x).unwrap();
+                    a.params_mut().set(name, x).unwrap();
                 }
             }
             a.advance(1.0).unwrap();
@@ -1036,15 +1027,15 @@ mod tests {
         assert!(f.advance(f64::NAN).is_err());
         assert!(f.set_k(-1.0).is_err());
         assert!(f.set_k(f64::INFINITY).is_err());
-        let e = Backend::set_parameter(&mut f, "tcl3.thta_a", 30.0).unwrap_err();
+        let e = f.params_mut().set("tcl3.thta_a", 30.0).unwrap_err();
         assert!(e.to_string().contains("tcl3.theta_a"), "{e}");
-        Backend::set_parameter(&mut f, "T_v", -1.0).unwrap();
+        f.params_mut().set("T_v", -1.0).unwrap();
         assert!(f.reset(None).is_err());
         assert!(
             f.advance(1.0).is_err(),
             "must not run with invalid parameters"
         );
-        Backend::set_parameter(&mut f, "T_v", 0.5).unwrap();
+        f.params_mut().set("T_v", 0.5).unwrap();
         f.reset(None).unwrap();
         f.advance(1.0).unwrap();
 
@@ -1084,19 +1075,5 @@ mod tests {
         assert!(f.events().windows(2).all(|e| e[0].time <= e[1].time));
         f.reset(None).unwrap();
         assert_eq!(f.work(), Work::default());
-    }
-
-    #[test]
-    fn backend_trait_reports_the_same_as_the_inherent_api() {
-        let mut f = Feeder::new(FeederParams::default());
-        let b: &mut dyn Backend = &mut f;
-        assert_eq!(b.n_tcl(), 20);
-        b.reset(Some(1)).unwrap();
-        b.set_k(7.0).unwrap();
-        b.advance(5.0).unwrap();
-        let out = b.outputs().unwrap();
-        assert_eq!(b.time(), 5.0);
-        assert_eq!(f.outputs(), out);
-        assert_eq!(f.k(), 7.0);
     }
 }

@@ -96,18 +96,18 @@
 //! next communication point; the piece ends at the first).
 //! `advance` allocates nothing once its scratch buffers have grown (the
 //! optional event log aside).
-pub mod backend;
 pub mod checks;
+pub mod error;
 pub mod feeder;
 pub mod params;
 pub mod simulator;
 pub mod voltage;
 
 pub use crate::simulator::NativeFeeder;
-pub use backend::{stochastic_u, Backend, BackendError, Outputs, SwitchEvent};
 pub use checks::{with_feeder_checks, CheckedFeeder, FeederChecks};
-pub use feeder::{Feeder, Work, SIMULTANEITY_WINDOW};
+pub use error::ModelError;
+pub use feeder::{Feeder, Outputs, SwitchEvent, Work, SIMULTANEITY_WINDOW};
 pub use params::{
     capacitance, default_apl_bin_range, default_reference_power, initial_temperature, initially_on,
-    FeederParams, TclParams, APL_BIN_RANGE_20, REFERENCE_POWER_PER_TCL,
+    stochastic_u, FeederParams, TclParams, APL_BIN_RANGE_20, REFERENCE_POWER_PER_TCL,
 };

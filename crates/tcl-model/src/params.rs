@@ -2,7 +2,9 @@
 //! parameter set can be applied to either backend by name.
 #![allow(non_snake_case)] // field names are the FMU's variable names
 
-use crate::backend::BackendError;
+use crate::error::ModelError;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 /// Reference power per TCL, p.u. (**our choice**): the paper's 1.2 p.u. for
 /// its 20 TCLs, so that the default reference keeps the same ratio to the
@@ -143,10 +145,10 @@ impl TclParams {
     /// needs to make physical sense: finite values, `R`, `C` and `g0` > 0,
     /// `u` in [0, 1], `range >= 0`, a dead band `theta_min < theta_max`
     /// and so a positive, finite time constant `R (C + u range)`.
-    pub fn check(&self, index: usize) -> Result<(), BackendError> {
+    pub fn check(&self, index: usize) -> Result<(), ModelError> {
         let name = |p: &str| format!("tcl[{index}].{p}");
         let bad = |p: &str, value: f64, reason: String| {
-            Err(BackendError::InvalidValue {
+            Err(ModelError::InvalidValue {
                 name: name(p),
                 value,
                 reason,
@@ -335,7 +337,7 @@ impl FeederParams {
 
     /// Value of a parameter by FMU name (`on_start` as 0/1); a bare TCL name
     /// gives TCL 1's value.
-    pub fn get(&self, name: &str) -> Result<f64, BackendError> {
+    pub fn get(&self, name: &str) -> Result<f64, ModelError> {
         let feeder = match name {
             "P_ref_height" => Some(self.P_ref_height),
             "P_ref_step" => Some(self.P_ref_step),
@@ -364,9 +366,9 @@ impl FeederParams {
     /// Set a parameter by FMU name: `P_ref_height`, ..., `tcl[N].R` (or
     /// `tclN.R`), ...; a bare TCL name (`u`, `C`, ...) sets it on every TCL. The value must be
     /// finite; physical consistency is checked by [`FeederParams::validate`].
-    pub fn set(&mut self, name: &str, value: f64) -> Result<(), BackendError> {
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), ModelError> {
         if !value.is_finite() {
-            return Err(BackendError::InvalidValue {
+            return Err(ModelError::InvalidValue {
                 name: name.to_string(),
                 value,
                 reason: "not a finite number".to_string(),
@@ -413,7 +415,7 @@ impl FeederParams {
         }
     }
 
-    fn unknown(&self, name: &str) -> BackendError {
+    fn unknown(&self, name: &str) -> ModelError {
         let hint = if name == "k_in" {
             " (k_in is the controller input: set it with set_k)".to_string()
         } else if let Some((inst, p)) = name
@@ -436,7 +438,7 @@ impl FeederParams {
                     .chain(TCL_PARAMETER_NAMES.iter().map(|s| s.to_string())),
             )
         };
-        BackendError::UnknownParameter {
+        ModelError::UnknownParameter {
             name: name.to_string(),
             hint,
         }
@@ -448,8 +450,8 @@ impl FeederParams {
     /// `T_v > 0`, `0 < v_min <= v_max`, a sane tap changer, and every TCL
     /// as [`TclParams::check`] requires. The error names the parameter by
     /// its FMU name (`tcl[150].C`) and, for a pair, the other one too.
-    pub fn validate(&self) -> Result<(), BackendError> {
-        let bad = |name: String, value: f64, reason: String| BackendError::InvalidValue {
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |name: String, value: f64, reason: String| ModelError::InvalidValue {
             name,
             value,
             reason,
@@ -543,6 +545,16 @@ pub fn tcl_index(instance: &str) -> Option<usize> {
         return None;
     }
     digits.parse().ok()
+}
+
+/// The stochastic components `u_i ~ U[0, 1)` for one episode, from a seed.
+///
+/// Every simulator of the feeder takes its draws from this one function, so
+/// the same seed gives the same episode on the native model and the FMU. The generator is ChaCha8 (stable across
+/// platforms and `rand` versions of the same major).
+pub fn stochastic_u(seed: u64, n: usize) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.gen::<f64>()).collect()
 }
 
 #[cfg(test)]
@@ -662,7 +674,7 @@ mod tests {
             .contains("set_k"));
         assert!(matches!(
             p.set("u", f64::NAN),
-            Err(BackendError::InvalidValue { .. })
+            Err(ModelError::InvalidValue { .. })
         ));
     }
 
@@ -714,5 +726,13 @@ mod tests {
         assert_eq!(p.P_ref_height, 1.1);
         assert!((p.P_ref_step - 0.3).abs() < 1e-15);
         assert_eq!(p.t_ref_step, 100.0);
+    }
+
+    #[test]
+    fn stochastic_u_is_reproducible_and_in_unit_interval() {
+        let a = stochastic_u(42, 20);
+        assert_eq!(a, stochastic_u(42, 20));
+        assert_ne!(a, stochastic_u(43, 20));
+        assert!(a.iter().all(|&u| (0.0..1.0).contains(&u)));
     }
 }

@@ -17,8 +17,8 @@ use simulator::{
     Variable, VariableTable,
 };
 
-use crate::backend::BackendError;
 use crate::checks::FeederChecks;
+use crate::error::ModelError;
 use crate::feeder::Feeder;
 use crate::params::{
     FeederParams, FEEDER_PARAMETER_NAMES, TAP_CHANGER_PARAMETER_NAMES, TCL_PARAMETER_NAMES,
@@ -71,10 +71,10 @@ fn var(
     }
 }
 
-/// A backend's error in the simulator interface's terms.
-pub(crate) fn to_sim(e: BackendError) -> SimError {
+/// A model error in the simulator interface's terms.
+pub(crate) fn to_sim(e: ModelError) -> SimError {
     match e {
-        BackendError::InvalidValue {
+        ModelError::InvalidValue {
             name,
             value,
             reason,
@@ -83,13 +83,13 @@ pub(crate) fn to_sim(e: BackendError) -> SimError {
             value,
             reason,
         },
-        BackendError::UnknownParameter { name, hint } => SimError::UnknownVariable { name, hint },
-        BackendError::Simulation { time, message } => SimError::Simulation {
+        ModelError::UnknownParameter { name, hint } => SimError::UnknownVariable { name, hint },
+        ModelError::Simulation { time, message } => SimError::Simulation {
             time,
             message,
             source: None,
         },
-        BackendError::Other(m) => SimError::Other(m),
+        ModelError::Other(m) => SimError::Other(m),
     }
 }
 
@@ -208,6 +208,13 @@ impl NativeFeeder {
     /// The feeder model itself.
     pub fn feeder(&self) -> &Feeder {
         &self.feeder
+    }
+
+    /// Keep the model's log of switching events ([`Feeder::events`]): off
+    /// by default, since an environment never reads it and it grows with
+    /// the run.
+    pub fn record_events(&mut self, on: bool) {
+        self.feeder.record_events(on);
     }
 
     fn value(&self, id: VarId) -> Result<f64, SimError> {
@@ -368,7 +375,6 @@ impl Simulator for NativeFeeder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::backend::Backend;
 
     #[test]
     fn names_and_order_follow_the_feeder_fmu() {
@@ -396,16 +402,16 @@ mod tests {
     }
 
     #[test]
-    fn same_trajectory_as_the_backend_interface() {
+    fn same_trajectory_as_the_feeder_model() {
         let mut sim = NativeFeeder::new(20);
         let mut old = Feeder::new(FeederParams::default());
         let t = sim.variables().clone();
         let us = t.expand("tcl*.u");
-        let draws = crate::backend::stochastic_u(5, 20);
+        let draws = crate::params::stochastic_u(5, 20);
         sim.set(&us, &draws).unwrap();
         let k = t.lookup("k_in").unwrap();
         sim.initialize(0.0).unwrap();
-        Backend::reset(&mut old, Some(5)).unwrap();
+        old.reset(Some(5)).unwrap();
         let out = [
             t.lookup("P_total").unwrap(),
             t.lookup("P_ref").unwrap(),

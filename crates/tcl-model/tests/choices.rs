@@ -3,7 +3,7 @@
 //! a run (sample and hold), initial states other than the default grid.
 
 use proptest::prelude::*;
-use tcl_model::{Backend, Feeder, FeederParams};
+use tcl_model::{Feeder, FeederParams};
 
 const STEP: f64 = 0.0125;
 
@@ -227,8 +227,8 @@ proptest! {
     ) {
         let mut f = Feeder::new(FeederParams::default());
         for i in 0..20 {
-            Backend::set_parameter(&mut f, &format!("tcl[{}].theta_start", i + 1), thetas[i]).unwrap();
-            Backend::set_parameter(&mut f, &format!("tcl[{}].on_start", i + 1), f64::from(u8::from(ons[i]))).unwrap();
+            f.params_mut().set(&format!("tcl[{}].theta_start", i + 1), thetas[i]).unwrap();
+            f.params_mut().set(&format!("tcl[{}].on_start", i + 1), f64::from(u8::from(ons[i]))).unwrap();
         }
         f.reset(None).unwrap();
         prop_assert_eq!(f.theta(), &thetas[..]);

@@ -1,6 +1,6 @@
 //! Cases with a closed-form answer: constant voltage (k = 0).
 
-use tcl_model::{Backend, Feeder, FeederParams};
+use tcl_model::{Feeder, FeederParams};
 
 /// Switching times of one TCL at v = 1 from the textbook formula
 /// t = tau ln((edge - eq) / (theta0 - eq)), eq = theta_a - R g0 v^2 when on,
@@ -58,12 +58,12 @@ fn zero_gain_keeps_v_exactly_one_and_apl_a_multiple_of_g0() {
         switches = f.events().len();
     }
     assert!(switches > 100, "only {switches} switching events in 200 s");
-    // Also through the Backend trait, in odd step sizes.
-    let mut b: Box<dyn Backend> = Box::new(Feeder::new(FeederParams::default()));
+    // Also stochastic, in odd step sizes.
+    let mut b = Feeder::new(FeederParams::default());
     b.reset(Some(5)).unwrap();
     while b.time() < 200.0 {
         b.advance(0.37).unwrap();
-        assert_eq!(b.outputs().unwrap().v, 1.0);
+        assert_eq!(b.outputs().v, 1.0);
     }
 }
 
