@@ -128,6 +128,66 @@ fn simulate_with_temperatures_adds_theta_and_on_columns() {
 }
 
 #[test]
+fn simulate_names_an_unknown_parameter_alike_on_both_backends() {
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = feeder_fmu();
+    let errors: Vec<String> = ["native", "fmu"]
+        .into_iter()
+        .map(|backend| {
+            let out = tclrl(&[
+                "simulate",
+                "--backend",
+                backend,
+                "--fmu",
+                fmu.to_str().unwrap(),
+                "--stop",
+                "1",
+                "--step",
+                "1",
+                "--set",
+                "tcl3.thta_a=1",
+                "--out",
+                dir.path().join("x.csv").to_str().unwrap(),
+            ]);
+            assert!(!out.status.success());
+            String::from_utf8_lossy(&out.stderr).trim().to_string()
+        })
+        .collect();
+    assert_eq!(
+        errors[0],
+        "error: unknown parameter `tcl3.thta_a` (did you mean `tcl3.theta_a`, `tcl3.theta_max`, \
+         `tcl3.theta_start`?)"
+    );
+    assert_eq!(errors[0], errors[1]);
+    assert!(!dir.path().join("x.csv").exists());
+}
+
+#[test]
+fn simulate_steps_on_the_grid_of_fmu_simulate_to_stop_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let fmu = feeder_fmu();
+    for backend in ["native", "fmu"] {
+        let out = dir.path().join(format!("{backend}.csv"));
+        tclrl_ok(&[
+            "simulate",
+            "--backend",
+            backend,
+            "--fmu",
+            fmu.to_str().unwrap(),
+            "--stop",
+            "2",
+            "--step",
+            "0.7",
+            "--k",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(column(&out, "time"), [0.0, 0.7, 1.4, 2.0], "{backend}");
+    }
+}
+
+#[test]
 fn opening_a_file_that_is_not_an_fmu_fails_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let bogus = dir.path().join("bogus.fmu");
