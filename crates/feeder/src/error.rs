@@ -47,13 +47,13 @@ pub enum FeederError {
     Parameter {
         name: String,
         #[source]
-        source: tcl_model::BackendError,
+        source: tcl_model::ModelError,
     },
     /// Parameters that are valid one by one but not together.
     #[error("invalid configuration: env: the feeder's parameters make no physical sense")]
     Unphysical {
         #[source]
-        source: tcl_model::BackendError,
+        source: tcl_model::ModelError,
     },
     /// The model has no TCL to scale the settings to.
     #[error("invalid configuration: the feeder settings need a feeder with at least one TCL")]
