@@ -180,6 +180,28 @@ impl Default for EnvConfig {
 }
 
 impl EnvConfig {
+    /// The settings in `json` (an object of `[env]` keys, as the Python
+    /// module takes them) over the defaults: an unknown name gets a
+    /// suggestion, a wrong value serde's message.
+    pub fn from_json_settings(json: &str) -> Result<EnvConfig, FeederError> {
+        let given: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_str(json).map_err(FeederError::SettingsJson)?;
+        let serde_json::Value::Object(mut all) =
+            serde_json::to_value(EnvConfig::default()).expect("EnvConfig serialises")
+        else {
+            unreachable!("EnvConfig is a struct")
+        };
+        let known: Vec<String> = all.keys().cloned().collect();
+        for (key, value) in given {
+            if !all.contains_key(&key) {
+                let hint = did_you_mean::hint(&key, known.iter().map(String::as_str));
+                return Err(FeederError::UnknownSetting { key, hint, known });
+            }
+            all.insert(key, value);
+        }
+        serde_json::from_value(serde_json::Value::Object(all)).map_err(FeederError::SettingsJson)
+    }
+
     /// Number of control steps in the window (`length / dt`).
     pub fn n_steps(&self) -> usize {
         (self.length / self.dt).round() as usize
@@ -469,6 +491,26 @@ impl EnvConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn json_settings_override_the_defaults_and_unknown_names_get_a_suggestion() {
+        let cfg = EnvConfig::from_json_settings(r#"{"length": 100.0}"#).unwrap();
+        assert_eq!(cfg.length, 100.0);
+        assert_eq!(cfg.dt, EnvConfig::default().dt);
+        let e = EnvConfig::from_json_settings(r#"{"lenght": 100.0}"#).unwrap_err();
+        assert!(
+            e.to_string().starts_with(
+                "unknown feeder setting `lenght` (did you mean `length`?) (settings: "
+            ),
+            "{e}"
+        );
+        let e = EnvConfig::from_json_settings(r#"{"length": "long"}"#).unwrap_err();
+        assert!(matches!(e, FeederError::SettingsJson(_)), "{e:?}");
+        assert!(
+            error_text::chain(&e).starts_with("feeder settings: "),
+            "{e}"
+        );
+    }
 
     #[test]
     fn the_example_env_file_is_a_byte_equal_copy_of_the_library_s() {

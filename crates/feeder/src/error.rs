@@ -74,6 +74,17 @@ pub enum FeederError {
          describe it in an environment file and pass --env (see `tclrl env template`)"
     )]
     NotAFeeder { model: String },
+    /// A name given as a feeder setting that `[env]` does not have.
+    #[error("unknown feeder setting `{key}`{hint} (settings: {})", known.join(", "))]
+    UnknownSetting {
+        key: String,
+        /// " (did you mean `x`?)" or empty.
+        hint: String,
+        known: Vec<String>,
+    },
+    /// Feeder settings given as JSON that are not an object of `[env]` values.
+    #[error("feeder settings")]
+    SettingsJson(#[source] serde_json::Error),
     /// The generic environment or experiment failed.
     #[error(transparent)]
     Agent(#[from] AgentError),

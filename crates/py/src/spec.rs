@@ -29,31 +29,6 @@ fn resolver(py: Python<'_>, isolate: bool) -> PyResult<ModelResolver> {
     Ok(ModelResolver::new(IsolationPolicy::always(worker)))
 }
 
-/// Parse the feeder settings (the `[env]` keys of the feeder configs):
-/// unknown names get a suggestion, the rest is serde's message.
-fn feeder_settings(json: &str) -> PyResult<EnvConfig> {
-    let given: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_str(json).map_err(|e| config_error(format!("feeder settings: {e}")))?;
-    let serde_json::Value::Object(mut all) =
-        serde_json::to_value(EnvConfig::default()).expect("EnvConfig serialises")
-    else {
-        unreachable!("EnvConfig is a struct")
-    };
-    let names: Vec<String> = all.keys().cloned().collect();
-    for (key, value) in given {
-        if !all.contains_key(&key) {
-            return Err(config_error(format!(
-                "unknown feeder setting `{key}`{} (settings: {})",
-                did_you_mean::hint(&key, names.iter().map(String::as_str)),
-                names.join(", ")
-            )));
-        }
-        all.insert(key, value);
-    }
-    serde_json::from_value(serde_json::Value::Object(all))
-        .map_err(|e| config_error(format!("feeder settings: {e}")))
-}
-
 /// The largest feeder `tcls=` takes (the CLI's `--tcls` bound).
 const MAX_TCLS: usize = 100_000;
 
@@ -144,7 +119,7 @@ impl PySpec {
         tcls: Option<i64>,
         isolate: bool,
     ) -> PyResult<PySpec> {
-        let cfg = feeder_settings(settings)?;
+        let cfg = EnvConfig::from_json_settings(settings).map_err(|e| feeder_error(&e))?;
         let tcls = tcls
             .map(|n| {
                 usize::try_from(n)
