@@ -1,7 +1,7 @@
 //! The exporter's build identity: a SHA-256 of everything that decides
 //! what an export writes (the sources of `modelica-fmu` and `fmu-codegen`,
-//! the C runtime embedded in every FMU, and the pinned rumoca front end
-//! from `Cargo.lock`), so a changed exporter gets a new export key and
+//! the C runtime embedded in every FMU, the workspace's version and the
+//! pinned rumoca front end from `Cargo.lock`), so a changed exporter gets a new export key and
 //! every cached or checked-out export is made again. The binary's size or
 //! mtime would change on every rebuild and `generationTool`'s version
 //! never does.
@@ -31,8 +31,12 @@ fn main() {
         let dir = crates.join(name);
         let mut all = vec![dir.join("Cargo.toml")];
         for sub in ["src", "c"] {
-            println!("cargo:rerun-if-changed={}", dir.join(sub).display());
-            files(&dir.join(sub), &mut all);
+            // Only paths that exist: cargo takes a missing one as changed
+            // and would run this script (and rebuild env-model) every time.
+            if dir.join(sub).is_dir() {
+                println!("cargo:rerun-if-changed={}", dir.join(sub).display());
+                files(&dir.join(sub), &mut all);
+            }
         }
         println!(
             "cargo:rerun-if-changed={}",
@@ -48,6 +52,15 @@ fn main() {
             h.update(rel.as_bytes());
             h.update((bytes.len() as u64).to_le_bytes());
             h.update(&bytes);
+        }
+    }
+    // The workspace's version, which `generationTool` writes into every
+    // model description.
+    let manifest = crates.join("../Cargo.toml");
+    println!("cargo:rerun-if-changed={}", manifest.display());
+    if let Ok(text) = std::fs::read_to_string(&manifest) {
+        if let Some(package) = text.split("[workspace.package]").nth(1) {
+            h.update(package.split("\n[").next().unwrap_or("").trim().as_bytes());
         }
     }
     // The front end's exact version, as locked (`name = "rumoca"` and the

@@ -52,6 +52,17 @@ pub fn export(args: &ExportArgs) -> Result<()> {
         &fmu_codegen::BuildOptions::default(),
     )
     .with_context(|| format!("exporting {} from {}", args.model, args.file.display()))?;
+    if let Some(root) = env_model::checkout::project_root() {
+        env_model::checkout::record_export(
+            &root,
+            &args.file,
+            &args.model,
+            &structural,
+            &out,
+            &env_model::ExporterIdentity::of_this_build(),
+        )
+        .with_context(|| format!("recording the export key of {}", out.display()))?;
+    }
     println!(
         "wrote {} ({} states, {} event indicators, {} variables, guid {}) in {:.2} s (C compiler {:.2} s)",
         out.display(),

@@ -282,8 +282,12 @@ pub fn clean(root: &Path) -> Result<Cleaned, ModelError> {
         }
     }
     for sub in ["fmus", "sources"] {
-        // Fails, leaving it, unless empty.
-        let _ = std::fs::remove_dir(root.join(sub));
+        // Only a directory this clean emptied; the removal fails, leaving
+        // it, unless it is empty now.
+        let dir = root.join(sub);
+        if report.exports.iter().any(|p| p.parent() == Some(&dir)) {
+            let _ = std::fs::remove_dir(&dir);
+        }
     }
     Ok(report)
 }
@@ -329,5 +333,14 @@ mod tests {
         for p in &users {
             assert_eq!(std::fs::read(p).unwrap(), text, "{}", p.display());
         }
+    }
+
+    #[test]
+    fn clean_leaves_an_empty_directory_it_did_not_empty() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("fmus")).unwrap();
+        let report = clean(dir.path()).unwrap();
+        assert!(report.exports.is_empty());
+        assert!(dir.path().join("fmus").is_dir());
     }
 }

@@ -95,13 +95,7 @@ pub fn worker_main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     match serve(&socket) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let mut text = e.to_string();
-            let mut cause = std::error::Error::source(&e);
-            while let Some(c) = cause {
-                text.push_str(&format!(": {c}"));
-                cause = c.source();
-            }
-            eprintln!("tclrl FMU worker: {text}");
+            eprintln!("tclrl FMU worker: {}", error_text::chain(&e));
             ExitCode::from(2)
         }
     }
