@@ -21,30 +21,26 @@ pub enum CacheCommand {
     Clean,
 }
 
-/// Where FMUs are unpacked.
-pub fn unpack_dir() -> PathBuf {
-    env_model::cache::unpack_dir(&env_model::cache_dir())
+/// The user cache as every command opens FMUs through it (the paths and
+/// options are env-model's).
+fn resolver() -> env_model::ModelResolver {
+    env_model::ModelResolver::new(env_model::IsolationPolicy::in_process())
 }
 
-/// How every FMU is opened: through the unpack cache.
-pub fn open_options() -> fmi2::OpenOptions {
-    fmi2::OpenOptions {
-        unpack_cache: Some(unpack_dir()),
-        ..fmi2::OpenOptions::default()
-    }
+/// Where FMUs are unpacked.
+pub fn unpack_dir() -> PathBuf {
+    resolver().unpack_dir()
 }
 
 /// Open an FMU (loading its code) through the unpack cache.
 pub fn open_fmu(path: &Path) -> Result<fmi2::Fmu> {
-    fmi2::Fmu::open_with(path, &open_options())
+    fmi2::Fmu::open_with(path, &resolver().open_options())
         .with_context(|| format!("opening {}", path.display()))
 }
 
-/// Unpacks (or verifies, and repairs) the FMU's cache entry in this
-/// process before isolated workers use it: a damaged entry is then
-/// reported here, where the log goes to stderr (a worker's goes nowhere).
+/// See [`env_model::ModelResolver::prepare_for_workers`].
 pub fn prepare_for_workers(path: &Path) -> Result<(), fmi2::Fmi2Error> {
-    fmi2::unpack_cache::prepare(path, &unpack_dir(), &open_options()).map(drop)
+    resolver().prepare_for_workers(path)
 }
 
 /// At most this many paths are named per line of what was left.

@@ -85,6 +85,14 @@ impl ModelResolver {
         }
     }
 
+    /// Unpacks (or verifies, and repairs) the cache entry of the FMU at
+    /// `path` in this process before isolated workers use it: a damaged
+    /// entry is then reported here, where the log goes to stderr (a
+    /// worker's goes nowhere).
+    pub fn prepare_for_workers(&self, path: &Path) -> Result<(), fmi2::Fmi2Error> {
+        fmi2::unpack_cache::prepare(path, &self.unpack_dir(), &self.open_options()).map(drop)
+    }
+
     /// The FMU at `path` through `interface`: in worker processes when the
     /// isolation policy says so (its model description read from the
     /// archive, nothing of its code loaded here; its cache entry unpacked
@@ -103,15 +111,13 @@ impl ModelResolver {
         let archive = fmi2::FmuArchive::read(path).map_err(open_err)?;
         warnings::summarise(path, archive.warnings(), self.quiet);
         let md = archive.model_description().clone();
-        let options = self.open_options();
         match self.isolation.decide(&md, &self.unpack_dir())? {
             Some(isolation) => {
-                fmi2::unpack_cache::prepare(path, &self.unpack_dir(), &options)
-                    .map_err(open_err)?;
+                self.prepare_for_workers(path).map_err(open_err)?;
                 Model::isolated_fmu(path, md, interface, isolation)
             }
             None => {
-                let fmu = fmi2::Fmu::open_with(path, &options).map_err(open_err)?;
+                let fmu = fmi2::Fmu::open_with(path, &self.open_options()).map_err(open_err)?;
                 Model::from_fmu(fmu, path, interface)
             }
         }
